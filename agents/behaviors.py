@@ -1,0 +1,107 @@
+"""Motion behaviours as pure functions of what the agent knows (its own frame only).
+
+``random_walk`` (paper): random goal points reached with a unicycle position controller; goals
+are drawn around the robot in its own frame (it does not know the arena's frame) and redrawn when
+reached or when progress stalls (the world's safety filter stops a robot at a wall).
+``source_seek`` (beyond the paper): goals on a small circle around the current AP estimate, so
+that samples are taken close to the source, where the path-loss curve is most informative.
+``rendezvous`` (paper Sec. VI): toward the mean of the neighbours' HGP-RL estimated positions and
+its own; stops once every neighbour is within ``tolerance``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    max_speed: float = 0.2
+    max_turn: float = 3.6
+    goal_tolerance: float = 0.05
+
+
+@dataclass(frozen=True)
+class WalkState:
+    """Behaviour memory: current goal, ticks since drawn, best distance so far."""
+
+    goal: tuple[float, float] | None = None
+    age: int = 0
+    best: float = math.inf
+    stalled: int = 0
+    converged: bool = False
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def go_to(pose: tuple[float, float, float], goal: tuple[float, float], lim: MotionLimits,
+          k_lin: float = 1.0, k_ang: float = 4.0) -> tuple[float, float]:
+    """Unicycle position controller: ``(linear, angular)`` toward ``goal``."""
+    x, y, th = pose
+    dx, dy = goal[0] - x, goal[1] - y
+    dist = math.hypot(dx, dy)
+    if dist < lim.goal_tolerance:
+        return 0.0, 0.0
+    err = wrap(math.atan2(dy, dx) - th)
+    angular = max(-lim.max_turn, min(lim.max_turn, k_ang * err))
+    linear = max(0.0, min(lim.max_speed, k_lin * dist)) * max(0.0, math.cos(err))
+    return linear, angular
+
+
+def _new_goal(pose: tuple[float, float, float], rng: np.random.Generator,
+              reach: float) -> tuple[float, float]:
+    ang = rng.uniform(-math.pi, math.pi)
+    dist = rng.uniform(0.3, reach)
+    return (pose[0] + dist * math.cos(ang), pose[1] + dist * math.sin(ang))
+
+
+def _advance(st: WalkState, pose: tuple[float, float, float], lim: MotionLimits,
+             redraw: bool) -> tuple[WalkState, bool]:
+    if st.goal is None or redraw:
+        return st, True
+    d = math.hypot(st.goal[0] - pose[0], st.goal[1] - pose[1])
+    stalled = 0 if d < st.best - 0.01 else st.stalled + 1
+    need = d < lim.goal_tolerance * 2 or stalled > 30 or st.age > 400
+    return replace(st, age=st.age + 1, best=min(st.best, d), stalled=stalled), need
+
+
+def random_walk(st: WalkState, pose: tuple[float, float, float], rng: np.random.Generator,
+                lim: MotionLimits, reach: float = 1.2) -> tuple[WalkState, float, float]:
+    st, need = _advance(st, pose, lim, False)
+    if need:
+        st = WalkState(goal=_new_goal(pose, rng, reach))
+    assert st.goal is not None
+    return (st, *go_to(pose, st.goal, lim))
+
+
+def source_seek(st: WalkState, pose: tuple[float, float, float], rng: np.random.Generator,
+                lim: MotionLimits, ap: tuple[float, float, float] | None) -> tuple[WalkState, float, float]:
+    if ap is None:
+        return random_walk(st, pose, rng, lim)
+    st, need = _advance(st, pose, lim, False)
+    if need:
+        radius = float(np.clip(math.sqrt(ap[2]) * 2.0, 0.15, 0.6))
+        a = rng.uniform(-math.pi, math.pi)
+        st = WalkState(goal=(ap[0] + radius * math.cos(a), ap[1] + radius * math.sin(a)))
+    assert st.goal is not None
+    return (st, *go_to(pose, st.goal, lim))
+
+
+def rendezvous(st: WalkState, pose: tuple[float, float, float], rng: np.random.Generator,
+               lim: MotionLimits, neighbors: list[tuple[float, float]],
+               tolerance: float = 0.25) -> tuple[WalkState, float, float]:
+    if not neighbors:
+        return random_walk(st, pose, rng, lim, reach=0.5)
+    pts = np.array([*neighbors, pose[:2]])
+    center = pts.mean(0)
+    spread = float(np.max(np.hypot(*(pts[:-1] - np.array(pose[:2])).T)))
+    if spread < tolerance:
+        return replace(st, converged=True), 0.0, 0.0
+    goal = (float(center[0]), float(center[1]))
+    lin, ang = go_to(pose, goal, replace(lim, goal_tolerance=tolerance / 3))
+    return replace(st, goal=goal, converged=False), lin, ang

@@ -1,0 +1,188 @@
+"""The agent's cycle as a pure core driven by plain messages (no zenoh), with an injectable clock.
+
+Per tick: ``on_sense`` (add the sample, HGP search, build the gossip) -> peers' ``on_gossip`` ->
+``finish`` (Eq. 11 for every peer with gossip, the estimate, the behaviour's command). The process
+(:mod:`agents.process`) only moves messages between zenoh and this object.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
+from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
+from agents.relative import FrameView, locate_neighbor
+from swarm.messages import ApEstimate, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing
+from swarm.scenario import Scenario
+
+HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
+
+
+@dataclass
+class PeerState:
+    latest: Gossip | None = None
+    by_tick: dict[int, Gossip] = field(default_factory=dict)
+    alive: bool = True
+
+
+@dataclass
+class HeadingFilter:
+    """Circular mean of ``compass - odom.theta``: the odometry frame's heading (constant)."""
+
+    s: float = 0.0
+    c: float = 0.0
+    n: int = 0
+
+    def add(self, value: float) -> None:
+        self.s += math.sin(value)
+        self.c += math.cos(value)
+        self.n += 1
+
+    @property
+    def mean(self) -> float:
+        return math.atan2(self.s, self.c) if self.n else 0.0
+
+    @property
+    def var(self) -> float:
+        """Variance of the mean (rad^2) from the circular spread of the readings."""
+        if self.n < 2:
+            return 0.0
+        r = min(math.hypot(self.s, self.c) / self.n, 1.0)
+        return max(-2.0 * math.log(max(r, 1e-12)), 0.0) / self.n
+
+
+class AgentCore:
+    """Everything one robot's agent knows and does; state is small and message-driven."""
+
+    def __init__(self, robot: str, scenario: Scenario, *, background: bool = False,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.robot = robot
+        self.sc = scenario
+        self.index = int(robot[1:])
+        self.clock = clock
+        self.lockstep = scenario.clock == "lockstep"
+        self.estimator = RobotEstimator(EstimatorConfig.from_scenario(scenario.agent),
+                                        [ap.id for ap in scenario.access_points],
+                                        seed=scenario.seed * 1000 + self.index, background=background)
+        self.motion_rng = np.random.default_rng([scenario.seed, 2, self.index])
+        self.limits = MotionLimits(max_speed=scenario.robots.max_speed)
+        self.walk = WalkState()
+        self.heading = HeadingFilter()
+        self.peers: dict[str, PeerState] = {}
+        self.seq = 0
+        self.tick = -1
+        self.pose = (0.0, 0.0, 0.0)
+        self.fixes: dict[str, ApFix] = {}
+        self._t_sense = 0.0
+        self._hgp_ms = 0.0
+        self._gossip: Gossip | None = None
+        self._result: tuple[Estimate, Cmd] | None = None
+        self.ignored = 0  # duplicate / out-of-order messages
+
+    # ---------------------------------------------------------------- sensing
+    def on_sense(self, s: Sense) -> Gossip | None:
+        """Process tick ``s.tick``; returns the gossip to publish (the same one on a re-send)."""
+        if s.tick == self.tick and self._gossip is not None:
+            return self._gossip  # world re-sent this tick: idempotent
+        if s.tick < self.tick:
+            self.ignored += 1
+            return None
+        self._t_sense = self.clock()
+        self.tick = s.tick
+        self._result = None
+        self.pose = (s.odom.x, s.odom.y, s.odom.theta)
+        self.heading.add(s.compass - s.odom.theta)
+        self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi))
+        t0 = self.clock()
+        self.fixes = self.estimator.locate((s.odom.x, s.odom.y))
+        self._hgp_ms = (self.clock() - t0) * 1e3
+        self.seq += 1
+        self._gossip = Gossip(v=1, robot=self.robot, seq=self.seq, tick=s.tick, ap=self._ap_dict(),
+                              pose=s.odom, frame_heading=self.heading.mean)
+        return self._gossip
+
+    def _ap_dict(self) -> dict[str, ApEstimate]:
+        return {a: ApEstimate(x=f.x, y=f.y, var=f.var) for a, f in self.fixes.items() if f.ready}
+
+    # ---------------------------------------------------------------- peers
+    def on_gossip(self, g: Gossip) -> bool:
+        """Keep the newest gossip per peer by ``seq``; duplicates and old ones are ignored."""
+        if g.robot == self.robot:
+            return False
+        peer = self.peers.setdefault(g.robot, PeerState())
+        peer.alive = True
+        if peer.latest is not None and g.seq <= peer.latest.seq:
+            self.ignored += 1
+            return False
+        peer.latest = g
+        peer.by_tick[g.tick] = g
+        if len(peer.by_tick) > HISTORY_TICKS:
+            for t in sorted(peer.by_tick)[: len(peer.by_tick) - HISTORY_TICKS]:
+                del peer.by_tick[t]
+        return True
+
+    def set_alive(self, robot: str, alive: bool) -> None:
+        if robot != self.robot:
+            self.peers.setdefault(robot, PeerState()).alive = alive
+
+    def waiting_for(self, tick: int, expected: set[str] | None = None) -> set[str]:
+        """Live peers (or the ``expected`` ones) whose gossip for ``tick`` has not arrived."""
+        names = set(expected or ()) | {r for r, p in self.peers.items() if p.alive}
+        names.discard(self.robot)
+        return {r for r in names
+                if not (r in self.peers and self.peers[r].alive and tick in self.peers[r].by_tick)
+                and (r not in self.peers or self.peers[r].alive)}
+
+    def _peer_gossip(self, tick: int, peer: PeerState) -> Gossip | None:
+        if self.lockstep and tick in peer.by_tick:
+            return peer.by_tick[tick]
+        older = [t for t in peer.by_tick if t <= tick]
+        return peer.by_tick[max(older)] if older else None
+
+    # ---------------------------------------------------------------- output
+    def finish(self, tick: int) -> tuple[Estimate, Cmd]:
+        """Relative positions of every peer (Eq. 11), the estimate and the motion command."""
+        if self._result is not None:
+            return self._result
+        me = FrameView({a: (f.x, f.y, f.var) for a, f in self.fixes.items() if f.ready},
+                       self.pose[:2], self.heading.mean, self.heading.var)
+        neighbors: dict[str, Neighbor] = {}
+        for rid in sorted(self.peers):
+            g = self._peer_gossip(tick, self.peers[rid])
+            if g is None or not me.ap:
+                continue
+            view = FrameView({a: (e.x, e.y, e.var) for a, e in g.ap.items()}, (g.pose.x, g.pose.y),
+                             g.frame_heading)
+            fix = locate_neighbor(me, view)
+            if fix is not None:
+                neighbors[rid] = Neighbor(x=fix.position[0], y=fix.position[1], cov=fix.cov,
+                                          age_ticks=max(0, tick - g.tick))
+        linear, angular = self._behave(neighbors)
+        cycle_ms = (self.clock() - self._t_sense) * 1e3
+        est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
+                       timing=Timing(hgp_ms=self._hgp_ms, cycle_ms=max(cycle_ms, 0.0)),
+                       samples=self.estimator.samples)
+        cmd = Cmd(v=1, robot=self.robot, tick=tick, linear=linear, angular=angular)
+        self._result = (est, cmd)
+        return self._result
+
+    def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:
+        behavior = self.sc.agent.behavior
+        if behavior == "source_seek":
+            fix = next((f for f in self.fixes.values() if f.ready), None)
+            ap = (fix.x, fix.y, fix.var) if fix else None
+            self.walk, lin, ang = source_seek(self.walk, self.pose, self.motion_rng, self.limits, ap)
+        elif behavior == "rendezvous":
+            pts = [(n.x, n.y) for n in neighbors.values()]
+            self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, pts)
+        else:
+            self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
+        return lin, ang
+
+    def close(self) -> None:
+        self.estimator.close()

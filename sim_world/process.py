@@ -1,0 +1,178 @@
+"""``swarm world``: the simulation core behind zenoh (SPEC sections 3-4).
+
+Lockstep: publish ``truth`` and every ``sense`` of tick k, then wait until every live agent's
+``cmd`` for tick k arrived (re-sending ``sense`` to the late ones every ``resend_s``), or until
+``deadline_s`` passes (one miss per missing agent, which then moves with a zero command).
+Realtime: tick every ``dt / speed`` seconds of wall time with each robot's latest command, and
+count overruns. A ``cmd`` that is stale, for an unknown robot, or far beyond the limits is
+rejected and counted, never applied.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_world.core import WorldParams, WorldState, initial_state, observe, step
+from swarm.inbox import Inbox
+from swarm.keys import KeySpace
+from swarm.messages import Cmd, Point, Pose, Sense, Truth, encode
+from swarm.proc import Liveliness, install_stop_handlers, write_stats
+from swarm.scenario import Scenario
+from swarm.transport import Endpoints, declare_pub, open_session
+
+log = logging.getLogger("world")
+ABSURD_FACTOR = 10.0  # a command beyond 10x the limits is an error, not something to clamp
+
+
+@dataclass(frozen=True)
+class WorldOptions:
+    deadline_s: float = 10.0
+    resend_s: float = 0.5
+    start_timeout_s: float = 60.0
+    wait_logger: bool = False
+    stats_file: str | None = None
+
+
+def sense_messages(s: WorldState, p: WorldParams) -> list[Sense]:
+    obs = observe(s, p)
+    t = round(s.tick * p.dt, 9)
+    return [Sense(v=1, robot=rid, tick=s.tick, t=t,
+                  odom=Pose(x=float(obs.odom[i, 0]), y=float(obs.odom[i, 1]), theta=float(obs.odom[i, 2])),
+                  compass=float(obs.compass[i]),
+                  rssi={ap: float(obs.rssi[i, a]) for a, ap in enumerate(p.ap_ids)})
+            for i, rid in enumerate(p.robot_ids)]
+
+
+def truth_message(s: WorldState, p: WorldParams) -> Truth:
+    return Truth(v=1, tick=s.tick, t=round(s.tick * p.dt, 9),
+                 robots={rid: Pose(x=float(s.poses[i, 0]), y=float(s.poses[i, 1]), theta=float(s.poses[i, 2]))
+                         for i, rid in enumerate(p.robot_ids)},
+                 access_points={ap: Point(x=ch.position[0], y=ch.position[1])
+                                for ap, ch in zip(p.ap_ids, p.channels, strict=True)})
+
+
+class CommandBook:
+    """Validated commands of the current tick; rejects stale, unknown and absurd ones."""
+
+    def __init__(self, p: WorldParams) -> None:
+        self.p = p
+        self.index = {rid: i for i, rid in enumerate(p.robot_ids)}
+        self.cmds = np.zeros((len(p.robot_ids), 2))
+        self.have: set[str] = set()
+        self.rejected = 0
+        self.tick = 0
+
+    def reset(self, tick: int, keep_latest: bool) -> None:
+        self.tick = tick
+        self.have = set()
+        if not keep_latest:
+            self.cmds[:] = 0.0
+
+    def offer(self, c: Cmd, lockstep: bool) -> bool:
+        if c.robot not in self.index:
+            log.warning("cmd from unknown robot %s rejected", c.robot)
+            self.rejected += 1
+            return False
+        if (lockstep and c.tick != self.tick) or (not lockstep and c.tick > self.tick):
+            if not (lockstep and c.tick < self.tick):  # a late duplicate of an old tick is benign
+                log.warning("cmd %s tick %d rejected (world at %d)", c.robot, c.tick, self.tick)
+            self.rejected += 1
+            return False
+        if abs(c.linear) > ABSURD_FACTOR * self.p.max_speed or abs(c.angular) > ABSURD_FACTOR * self.p.max_turn:
+            log.warning("cmd %s out of range (%.3g, %.3g) rejected", c.robot, c.linear, c.angular)
+            self.rejected += 1
+            return False
+        self.cmds[self.index[c.robot]] = (c.linear, c.angular)
+        self.have.add(c.robot)
+        return True
+
+
+def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
+    stop = install_stop_handlers()
+    keys = KeySpace(sc.name)
+    p = WorldParams.from_scenario(sc)
+    state = initial_state(p)
+    inbox = Inbox(keys)
+    book = CommandBook(p)
+    lockstep = sc.clock == "lockstep"
+    stats = {"sent": 0, "deadline_misses": 0, "overruns": 0, "ticks_completed": 0, "resends": 0}
+    with open_session(ep) as session:
+        sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}
+        truth_pub = declare_pub(session, keys.truth)
+        sub = session.declare_subscriber(keys.all_cmds, inbox.callback("cmd"))
+        alive = Liveliness(session, keys)
+        token = session.liveliness().declare_token(keys.alive("world", "w0"))
+        # wait for every agent (and the logger when asked) before tick 0
+        t0 = time.monotonic()
+        want = set(p.robot_ids)
+        while not stop.is_set():
+            missing = want - alive.alive("agent")
+            if not missing and (not opts.wait_logger or alive.alive("logger")):
+                break
+            if time.monotonic() - t0 > opts.start_timeout_s:
+                log.error("start: expected agents %s and a logger within %.0f s, still missing %s",
+                          sorted(want), opts.start_timeout_s, sorted(missing))
+                write_stats(opts.stats_file, stats)
+                return 1
+            time.sleep(0.02)
+        time.sleep(0.3)  # let subscriptions declared with the tokens propagate across the mesh
+        log.info("all %d agents alive; starting %s (%s)", len(want), sc.name, sc.clock)
+        period = sc.dt / sc.speed
+        next_t = time.monotonic()
+        for tick in range(sc.ticks):
+            if stop.is_set():
+                break
+            book.reset(tick, keep_latest=not lockstep)
+            truth_pub.put(encode(truth_message(state, p)))
+            senses = sense_messages(state, p)
+            payloads = {m.robot: encode(m) for m in senses}
+            for rid, pl in payloads.items():
+                sense_pubs[rid].put(pl)
+            stats["sent"] += 1 + len(payloads)
+            if lockstep:
+                deadline = time.monotonic() + opts.deadline_s
+                last_send = time.monotonic()
+                while not stop.is_set():
+                    live = alive.alive("agent") & want
+                    if live <= book.have:
+                        break
+                    now = time.monotonic()
+                    if now > deadline:
+                        late = sorted(live - book.have)
+                        stats["deadline_misses"] += len(late)
+                        log.warning("tick %d: deadline missed by %s", tick, late)
+                        break
+                    if now - last_send > opts.resend_s:
+                        for rid in live - book.have:
+                            sense_pubs[rid].put(payloads[rid])
+                            stats["resends"] += 1
+                        last_send = now
+                    got = inbox.take(timeout=0.05)
+                    if got is not None:
+                        book.offer(got[1], lockstep=True)  # type: ignore[arg-type]
+            else:
+                next_t += period
+                while not stop.is_set():
+                    remaining = next_t - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    got = inbox.take(timeout=min(remaining, 0.05))
+                    if got is not None:
+                        book.offer(got[1], lockstep=False)  # type: ignore[arg-type]
+                if time.monotonic() - next_t > period:
+                    stats["overruns"] += 1
+                    next_t = time.monotonic()
+            if tick < sc.ticks - 1:
+                state = step(state, book.cmds, p)
+            stats["ticks_completed"] = tick + 1
+        stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected)
+        log.info("done: %s", stats)
+        write_stats(opts.stats_file, stats)
+        token.undeclare()
+        sub.undeclare()
+        alive.close()
+    return 0 if stats["ticks_completed"] == sc.ticks else 130

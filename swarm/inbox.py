@@ -1,0 +1,120 @@
+"""The one place where inbound zenoh samples are validated.
+
+zenoh callbacks only enqueue raw ``(channel, key, bytes)``; the process's main loop calls
+:meth:`Inbox.take` which decodes, checks that the body's robot matches the key, counts and
+rate-limit-logs rejects. A rejected message never raises out of here.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from swarm.errors import MessageError
+from swarm.keys import KeySpace
+from swarm.messages import Cmd, Estimate, Gossip, Message, Sense, Truth, decode
+
+log = logging.getLogger(__name__)
+
+# channel name -> (message type, key kind whose robot must equal body.robot, or None)
+CHANNELS: dict[str, tuple[type, str | None]] = {
+    "sense": (Sense, "sense"),
+    "truth": (Truth, None),
+    "cmd": (Cmd, "cmd"),
+    "gossip": (Gossip, "gossip"),
+    "estimate": (Estimate, "estimate"),
+}
+
+
+@dataclass(frozen=True)
+class Raw:
+    channel: str
+    key: str
+    payload: bytes
+
+
+class RateLimitedLog:
+    """Log at most ``burst`` lines per ``period`` seconds; count the rest."""
+
+    def __init__(self, logger: logging.Logger, period: float = 5.0, burst: int = 5) -> None:
+        self._log = logger
+        self._period = period
+        self._burst = burst
+        self._window = 0.0
+        self._count = 0
+        self.suppressed = 0
+
+    def warning(self, msg: str, *args: Any) -> None:
+        now = time.monotonic()
+        if now - self._window > self._period:
+            if self.suppressed:
+                self._log.warning("%d similar messages suppressed", self.suppressed)
+            self._window, self._count, self.suppressed = now, 0, 0
+        if self._count < self._burst:
+            self._count += 1
+            self._log.warning(msg, *args)
+        else:
+            self.suppressed += 1
+
+
+class Inbox:
+    """Thread-safe queue of raw samples plus validation and counters."""
+
+    def __init__(self, keys: KeySpace, maxsize: int = 100_000) -> None:
+        self.keys = keys
+        self._q: queue.Queue[Raw] = queue.Queue(maxsize=maxsize)
+        self._lock = threading.Lock()
+        self.received = 0
+        self.rejected: Counter[str] = Counter()
+        self._warn = RateLimitedLog(log)
+
+    def callback(self, channel: str):  # noqa: ANN201 - zenoh callback factory
+        """A zenoh subscriber callback that only enqueues (never blocks zenoh's thread long)."""
+
+        def on_sample(sample: Any) -> None:
+            try:
+                self._q.put_nowait(Raw(channel, str(sample.key_expr), sample.payload.to_bytes()))
+            except queue.Full:
+                with self._lock:
+                    self.rejected["overflow"] += 1
+
+        return on_sample
+
+    def put_raw(self, raw: Raw) -> None:
+        self._q.put(raw)
+
+    def validate(self, raw: Raw) -> Message | None:
+        """Decode and check one raw sample; None (counted and logged) when rejected."""
+        self.received += 1
+        kind, key_kind = CHANNELS[raw.channel]
+        try:
+            msg = decode(raw.payload, kind)
+            if key_kind is not None:
+                robot = self.keys.robot_of(raw.key, key_kind)
+                if msg.robot != robot:  # type: ignore[union-attr]
+                    raise MessageError(
+                        f"{raw.channel}.robot: expected {robot} (from key), got {msg.robot}"  # type: ignore[union-attr]
+                    )
+        except MessageError as exc:
+            self.rejected[raw.channel] += 1
+            self._warn.warning("rejected %s on %s: %s", raw.channel, raw.key, exc)
+            return None
+        return msg
+
+    def take(self, timeout: float | None) -> tuple[str, Message] | None:
+        """Next valid message as ``(channel, message)``, or None on timeout/rejection."""
+        try:
+            raw = self._q.get(timeout=timeout)
+        except queue.Empty:
+            return None
+        msg = self.validate(raw)
+        return None if msg is None else (raw.channel, msg)
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())

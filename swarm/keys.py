@@ -1,0 +1,81 @@
+"""Every zenoh key expression of the run (SPEC section 3), built in this one module."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from swarm.errors import MessageError
+
+ROLES = ("world", "agent", "logger", "router")
+_ROBOT = re.compile(r"^r[0-9]{1,4}$")
+
+
+@dataclass(frozen=True)
+class KeySpace:
+    """Key expressions under ``swarm/<scenario name>``."""
+
+    name: str
+
+    @property
+    def ns(self) -> str:
+        return f"swarm/{self.name}"
+
+    def sense(self, robot: str) -> str:
+        return f"{self.ns}/world/{robot}/sense"
+
+    @property
+    def truth(self) -> str:
+        return f"{self.ns}/world/truth"
+
+    def cmd(self, robot: str) -> str:
+        return f"{self.ns}/agent/{robot}/cmd"
+
+    def gossip(self, robot: str) -> str:
+        return f"{self.ns}/agent/{robot}/gossip"
+
+    def estimate(self, robot: str) -> str:
+        return f"{self.ns}/agent/{robot}/estimate"
+
+    @property
+    def all_cmds(self) -> str:
+        return f"{self.ns}/agent/*/cmd"
+
+    @property
+    def all_gossip(self) -> str:
+        return f"{self.ns}/agent/*/gossip"
+
+    @property
+    def all_estimates(self) -> str:
+        return f"{self.ns}/agent/*/estimate"
+
+    @property
+    def world_all(self) -> str:
+        return f"{self.ns}/world/**"
+
+    def alive(self, role: str, ident: str) -> str:
+        if role not in ROLES:
+            raise ValueError(f"role: expected one of {ROLES}, got {role!r}")
+        return f"{self.ns}/alive/{role}/{ident}"
+
+    def alive_all(self, role: str | None = None) -> str:
+        return f"{self.ns}/alive/{role}/*" if role else f"{self.ns}/alive/*/*"
+
+    def robot_of(self, key: str, kind: str) -> str:
+        """The robot id in ``NS/agent/<robot>/<kind>`` or ``NS/world/<robot>/<kind>``."""
+        parts = str(key).split("/")
+        base = self.ns.split("/")
+        if (
+            len(parts) != len(base) + 3
+            or parts[: len(base)] != base
+            or parts[-1] != kind
+            or not _ROBOT.match(parts[-2])
+        ):
+            raise MessageError(f"key: expected {self.ns}/<role>/<robot>/{kind}, got {key!r}")
+        return parts[-2]
+
+    def role_of_alive(self, key: str) -> tuple[str, str]:
+        parts = str(key).split("/")
+        if len(parts) < 4 or parts[-3] != "alive":
+            raise MessageError(f"key: expected {self.ns}/alive/<role>/<id>, got {key!r}")
+        return parts[-2], parts[-1]

@@ -1,0 +1,159 @@
+"""Wire messages (SPEC section 4) as frozen pydantic models with JSON encode/decode.
+
+:func:`decode` is the one place inbound bytes become typed messages: any failure (bad UTF-8, bad
+JSON, wrong version, missing or extra field, wrong type, NaN/inf) raises :class:`MessageError`
+and nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from swarm.errors import MessageError
+
+WIRE_VERSION = 1
+MAX_PAYLOAD_BYTES = 256 * 1024  # far above any legitimate message; bounds hostile input
+
+RobotId = Annotated[str, Field(pattern=r"^r[0-9]{1,4}$")]
+ApId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", max_length=32)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Tick = Annotated[int, Field(ge=0, lt=2**53)]
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class Pose(_Msg):
+    x: Finite
+    y: Finite
+    theta: Finite
+
+
+class Point(_Msg):
+    x: Finite
+    y: Finite
+
+
+class ApEstimate(_Msg):
+    x: Finite
+    y: Finite
+    var: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class Versioned(_Msg):
+    v: Literal[1]
+
+
+class Sense(Versioned):
+    robot: RobotId
+    tick: Tick
+    t: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    odom: Pose
+    compass: Finite
+    rssi: Annotated[dict[ApId, Finite], Field(max_length=64)]
+
+
+class Truth(Versioned):
+    tick: Tick
+    t: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    robots: Annotated[dict[RobotId, Pose], Field(max_length=1000)]
+    access_points: Annotated[dict[ApId, Point], Field(max_length=64)]
+
+
+class Cmd(Versioned):
+    robot: RobotId
+    tick: Tick
+    linear: Finite
+    angular: Finite
+
+
+class Gossip(Versioned):
+    robot: RobotId
+    seq: Tick
+    tick: Tick
+    ap: Annotated[dict[ApId, ApEstimate], Field(max_length=64)]
+    pose: Pose
+    frame_heading: Finite
+
+
+class Neighbor(_Msg):
+    x: Finite
+    y: Finite
+    cov: tuple[tuple[Finite, Finite], tuple[Finite, Finite]]
+    age_ticks: Annotated[int, Field(ge=0)]
+
+
+class Timing(_Msg):
+    hgp_ms: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    cycle_ms: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class Estimate(Versioned):
+    robot: RobotId
+    tick: Tick
+    ap: Annotated[dict[ApId, ApEstimate], Field(max_length=64)]
+    neighbors: Annotated[dict[RobotId, Neighbor], Field(max_length=1000)]
+    timing: Timing
+    samples: Annotated[int, Field(ge=0)]
+
+    @model_validator(mode="after")
+    def _not_self(self) -> Estimate:
+        if self.robot in self.neighbors:
+            raise ValueError(f"neighbors: expected other robots than {self.robot}, got itself")
+        return self
+
+
+Message = Sense | Truth | Cmd | Gossip | Estimate
+M = TypeVar("M", Sense, Truth, Cmd, Gossip, Estimate)
+
+_KIND: dict[str, type[_Msg]] = {
+    "sense": Sense,
+    "truth": Truth,
+    "cmd": Cmd,
+    "gossip": Gossip,
+    "estimate": Estimate,
+}
+
+
+def encode(msg: Message) -> bytes:
+    """Serialize a message to compact UTF-8 JSON."""
+    return msg.model_dump_json().encode("utf-8")
+
+
+def decode(payload: bytes | bytearray | memoryview | str, kind: type[M]) -> M:
+    """Decode one message of type ``kind``; raise :class:`MessageError` on any problem."""
+    if isinstance(payload, str):
+        payload = payload.encode("utf-8")
+    raw = bytes(payload)
+    if len(raw) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"payload: expected <= {MAX_PAYLOAD_BYTES} bytes, got {len(raw)}")
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MessageError(f"payload: expected UTF-8 JSON, got {exc}") from None
+    try:
+        # JSON mode of a strict model: "1" is not 1, [a, b] is a tuple, NaN/inf are rejected
+        return kind.model_validate_json(raw)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        field = ".".join(str(p) for p in first["loc"]) or kind.__name__.lower()
+        if first["type"] == "json_invalid":
+            raise MessageError(f"payload: expected UTF-8 JSON, got {first['msg']}") from None
+        if field == "v":
+            raise MessageError(f"v: expected {WIRE_VERSION}, got {first.get('input')!r}") from None
+        raise MessageError(
+            f"{kind.__name__.lower()}.{field}: {first['msg']}, got {first.get('input')!r}"
+            f" ({exc.error_count()} problem(s))"
+        ) from None
+
+
+def kind_of(name: str) -> type[_Msg]:
+    return _KIND[name]
+
+
+def is_finite_pose(x: float, y: float, theta: float) -> bool:
+    return all(math.isfinite(c) for c in (x, y, theta))

@@ -1,0 +1,80 @@
+"""Process hygiene shared by every swarm process: logging, signals, liveliness, stats file."""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from swarm.keys import KeySpace
+
+
+def setup_logging(name: str, log_file: str | None = None, level: int = logging.INFO) -> logging.Logger:
+    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
+    if log_file:
+        Path(log_file).parent.mkdir(parents=True, exist_ok=True)
+        handlers = [logging.FileHandler(log_file, mode="a", encoding="utf-8")]
+    logging.basicConfig(level=level, handlers=handlers, force=True,
+                        format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s")
+    return logging.getLogger(name)
+
+
+def install_stop_handlers() -> threading.Event:
+    """SIGTERM/SIGINT set the returned event; the main loop checks it and shuts down cleanly."""
+    stop = threading.Event()
+
+    def handler(signum: int, _frame: object) -> None:
+        logging.getLogger("swarm").info("signal %d: stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop
+
+
+def write_stats(path: str | None, stats: dict[str, Any]) -> None:
+    if path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_suffix(".tmp")
+        tmp.write_text(json.dumps(stats, indent=1, sort_keys=True))
+        tmp.replace(p)
+
+
+class Liveliness:
+    """Tracks which ``(role, id)`` tokens are alive under a key space."""
+
+    def __init__(self, session: zenoh.Session, keys: KeySpace) -> None:
+        self._lock = threading.Lock()
+        self._alive: set[tuple[str, str]] = set()
+        self.events: list[tuple[str, str, bool]] = []
+        self.keys = keys
+        self._sub = session.liveliness().declare_subscriber(keys.alive_all(), self._on, history=True)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        try:
+            role, ident = self.keys.role_of_alive(str(sample.key_expr))
+        except Exception:  # noqa: BLE001 - a foreign token must never kill zenoh's thread
+            return
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            (self._alive.add if alive else self._alive.discard)((role, ident))
+            self.events.append((role, ident, alive))
+
+    def alive(self, role: str) -> set[str]:
+        with self._lock:
+            return {i for r, i in self._alive if r == role}
+
+    def drain_events(self) -> list[tuple[str, str, bool]]:
+        with self._lock:
+            ev, self.events = self.events, []
+        return ev
+
+    def close(self) -> None:
+        self._sub.undeclare()

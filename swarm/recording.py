@@ -1,0 +1,62 @@
+"""What the run's rerun recording shows, as functions of plain values (no zenoh here).
+
+Entities: ``world/arena``, ``world/ap/<id>`` (truth), ``world/robots/<r>/{pose,path}`` (truth),
+``world/robots/<r>/ap_estimate`` and ``world/robots/<obs>/sees/<tgt>`` (estimates drawn in the
+world frame through the observer's true start pose, for review only), ``metrics/rel_error/<o>-<t>``,
+``metrics/ap_error/<r>``, ``timing/{hgp_ms,cycle_ms}/<r>``, ``events``. Agents add
+``agents/<r>/map`` (GP posterior mean image) and ``agents/<r>/hgp`` (level windows) in their own
+frame to their own part file, merged into ``recording.rrd`` at the end of a run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+COLORS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
+          (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128)]
+
+
+def color(i: int) -> tuple[int, int, int]:
+    return COLORS[i % len(COLORS)]
+
+
+def blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(rrb.Spatial2DView(name="World (truth vs estimates)", origin="world"),
+                         rrb.TextLogView(name="Events", origin="events"), row_shares=[4, 1]),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Relative error (m)", origin="metrics/rel_error"),
+                rrb.TimeSeriesView(name="AP error (m)", origin="metrics/ap_error"),
+                rrb.TimeSeriesView(name="HGP ms", origin="timing/hgp_ms"),
+                rrb.TimeSeriesView(name="Cycle ms", origin="timing/cycle_ms"),
+            ),
+            rrb.Vertical(rrb.Spatial2DView(name="Agent maps (own frames)", origin="agents")),
+            column_shares=[3, 2, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def open_recording(path: str, recording_id: str, app: str = "swarm") -> rr.RecordingStream:
+    rec = rr.RecordingStream(app, recording_id=recording_id)
+    rec.save(path, default_blueprint=blueprint())
+    return rec
+
+
+def log_static_world(rec: rr.RecordingStream, arena: tuple[tuple[float, float], tuple[float, float]],
+                     aps: dict[str, tuple[float, float]]) -> None:
+    (x0, x1), (y0, y1) = arena
+    rec.log("world/arena", rr.LineStrips2D([[(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]],
+                                           colors=[(200, 200, 200)]), static=True)
+    for name, (x, y) in aps.items():
+        rec.log(f"world/ap/{name}", rr.Points2D([(x, y)], radii=[0.04], colors=[(255, 215, 0)],
+                                                labels=[name]), static=True)
+
+
+def to_world(start: np.ndarray, p: tuple[float, float]) -> tuple[float, float]:
+    """A point of a robot's own frame in the world frame (inverse of SPEC section 5's map)."""
+    c, s = np.cos(start[2]), np.sin(start[2])
+    return (float(start[0] + c * p[0] - s * p[1]), float(start[1] + s * p[0] + c * p[1]))

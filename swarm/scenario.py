@@ -1,0 +1,301 @@
+"""Scenario file schema (SPEC section 2) and its loader with ``--set`` overrides.
+
+Every model is frozen and forbids unknown keys. :func:`load_scenario` turns any validation failure
+into one :class:`~swarm.errors.ScenarioError` whose lines read
+``field.path: expected ..., got ... (line N)``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from swarm.errors import ScenarioError
+
+SCHEMA_VERSION = 1
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+Interval = tuple[float, float]
+PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class Arena(_Frozen):
+    x: Interval = (-1.6, 1.6)
+    y: Interval = (-1.0, 1.0)
+
+    @field_validator("x", "y")
+    @classmethod
+    def _ordered(cls, v: Interval) -> Interval:
+        if not all(math.isfinite(c) for c in v) or not v[0] < v[1]:
+            raise ValueError(f"expected [low, high] with low < high, got {list(v)}")
+        return v
+
+    @property
+    def width(self) -> float:
+        return self.x[1] - self.x[0]
+
+    @property
+    def height(self) -> float:
+        return self.y[1] - self.y[0]
+
+
+class AccessPoint(_Frozen):
+    id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$")]
+    position: tuple[float, float] = (0.0, 0.0)
+    rssi_d0: Annotated[float, Field(allow_inf_nan=False, ge=-120.0, le=30.0)] = -20.0
+    path_loss_exponent: Annotated[float, Field(gt=0.5, le=8.0)] = 3.0
+
+
+class Radio(_Frozen):
+    shadowing_std: NonNegFloat = 2.0
+    shadowing_correlation: NonNegFloat = 0.0
+    multipath_std: NonNegFloat = 2.0
+    quantize: bool = False
+
+
+StartPose = tuple[float, float, float]
+
+
+class Robots(_Frozen):
+    count: Annotated[int, Field(ge=1, le=200)] = 3
+    start: Literal["random"] | list[StartPose] = "random"
+    heading: Literal["same", "random"] = "same"
+    max_speed: PositiveFloat = 0.2
+    diameter: PositiveFloat = 0.11
+
+    @model_validator(mode="after")
+    def _start_matches_count(self) -> Robots:
+        if isinstance(self.start, list) and len(self.start) != self.count:
+            raise ValueError(
+                f"start: expected {self.count} poses (robots.count), got {len(self.start)}"
+            )
+        return self
+
+    @property
+    def ids(self) -> list[str]:
+        return [f"r{i}" for i in range(self.count)]
+
+
+class Sensors(_Frozen):
+    compass_std: NonNegFloat = 0.0
+    odometry_drift_std: NonNegFloat = 0.0
+
+
+class GPConfig(_Frozen):
+    kernel: Literal["rbf", "matern52"] = "rbf"
+    mean: Literal["path_loss", "constant"] = "path_loss"
+    max_samples: Annotated[int, Field(ge=5, le=5000)] = 300
+    retrain_every: Annotated[int, Field(ge=1)] = 10
+
+
+class HGPConfig(_Frozen):
+    levels: Annotated[int, Field(ge=1, le=12)] = 4
+    resolutions: list[PositiveFloat] = Field(default_factory=lambda: [0.1, 0.05, 0.025, 0.0125])
+    grid: Annotated[int, Field(ge=3, le=1000)] = 30
+
+    @model_validator(mode="after")
+    def _resolutions(self) -> HGPConfig:
+        r = self.resolutions
+        if len(r) != self.levels:
+            raise ValueError(f"resolutions: expected {self.levels} values (levels), got {len(r)}")
+        if any(b >= a for a, b in zip(r, r[1:], strict=False)):
+            raise ValueError(f"resolutions: expected strictly decreasing, got {r}")
+        return self
+
+
+class AgentConfig(_Frozen):
+    behavior: Literal["random_walk", "source_seek", "rendezvous"] = "random_walk"
+    warmup_samples: Annotated[int, Field(ge=3)] = 10
+    gp: GPConfig = GPConfig()
+    hgp: HGPConfig = HGPConfig()
+
+
+class Metrics(_Frozen):
+    warmup_ticks: Annotated[int, Field(ge=0)] = 30
+
+
+class Network(_Frozen):
+    mode: Literal["peer", "client"] = "peer"
+    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    connect: list[str] = Field(default_factory=list)
+    multicast: bool = False
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _locators(cls, v: list[str]) -> list[str]:
+        for loc in v:
+            proto, sep, rest = loc.partition("/")
+            if not sep or proto not in {"tcp", "udp", "quic", "tls", "unixsock-stream", "ws"}:
+                raise ValueError(f"expected a zenoh locator like tcp/127.0.0.1:7447, got {loc!r}")
+            if not rest:
+                raise ValueError(f"expected an address after {proto}/, got {loc!r}")
+        return v
+
+
+class Scenario(_Frozen):
+    name: Annotated[str, Field(pattern=r"^[a-z0-9_-]+$", min_length=1, max_length=64)]
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 7
+    ticks: Annotated[int, Field(ge=1, le=1_000_000)] = 300
+    dt: PositiveFloat = 0.033
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    speed: PositiveFloat = 1.0
+    arena: Arena = Arena()
+    access_points: Annotated[list[AccessPoint], Field(min_length=1)] = Field(
+        default_factory=lambda: [AccessPoint(id="ap0")]
+    )
+    radio: Radio = Radio()
+    robots: Robots = Robots()
+    sensors: Sensors = Sensors()
+    agent: AgentConfig = AgentConfig()
+    metrics: Metrics = Metrics()
+    network: Network = Network()
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> Scenario:
+        ids = [ap.id for ap in self.access_points]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"access_points: expected unique ids, got {ids}")
+        if self.metrics.warmup_ticks >= self.ticks:
+            raise ValueError(
+                f"metrics.warmup_ticks: expected < ticks ({self.ticks}), "
+                f"got {self.metrics.warmup_ticks}"
+            )
+        if isinstance(self.robots.start, list):
+            for i, (x, y, _) in enumerate(self.robots.start):
+                if not (self.arena.x[0] < x < self.arena.x[1] and self.arena.y[0] < y < self.arena.y[1]):
+                    raise ValueError(
+                        f"robots.start.{i}: expected inside arena x {list(self.arena.x)} "
+                        f"y {list(self.arena.y)}, got [{x}, {y}]"
+                    )
+        return self
+
+    @property
+    def namespace(self) -> str:
+        return f"swarm/{self.name}"
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def _yaml_lines(text: str) -> dict[tuple[str, ...], int]:
+    """Map each dotted path of a YAML document to its 1-based line number."""
+    lines: dict[tuple[str, ...], int] = {}
+    try:
+        root = yaml.compose(text)
+    except yaml.YAMLError:
+        return lines
+
+    def walk(node: yaml.Node | None, path: tuple[str, ...]) -> None:
+        if node is None:
+            return
+        lines[path] = node.start_mark.line + 1
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                walk(v, (*path, str(k.value)))
+                lines[(*path, str(k.value))] = k.start_mark.line + 1
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                walk(v, (*path, str(i)))
+
+    walk(root, ())
+    return lines
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply one ``dotted.key=value`` override in place; the value is parsed as YAML."""
+    key, sep, raw = assignment.partition("=")
+    if not sep or not key:
+        raise ScenarioError(f"--set: expected KEY=VALUE, got {assignment!r}")
+    try:
+        value = yaml.safe_load(raw) if raw != "" else ""
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"--set {key}: expected a YAML value, got {raw!r} ({exc})") from exc
+    parts = key.split(".")
+    node: Any = data
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(
+                    f"--set {key}: expected an index below {len(node)} at "
+                    f"{'.'.join(parts[: i + 1])}, got {part!r}"
+                )
+            if last:
+                node[int(part)] = value
+            else:
+                node = node[int(part)]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+            else:
+                node = node.setdefault(part, {})
+        else:
+            raise ScenarioError(
+                f"--set {key}: expected a mapping at {'.'.join(parts[:i])}, got {node!r}"
+            )
+
+
+def _format_errors(exc: ValidationError, lines: dict[tuple[str, ...], int]) -> list[str]:
+    out = []
+    for err in exc.errors():
+        loc = tuple(str(p) for p in err["loc"] if not str(p).startswith(("function-", "literal[")))
+        loc = tuple(p for p in loc if p not in {"tuple[float, float, float]", "list[tuple[float, float, float]]"})
+        field = ".".join(loc) or "<scenario>"
+        actual = err.get("input")
+        if err["type"] == "extra_forbidden":
+            msg = f"{field}: unknown key (expected one of the schema's keys), got {actual!r}"
+        elif err["type"] == "missing":
+            msg = f"{field}: expected a value, got nothing (required)"
+        else:
+            text = err["msg"].removeprefix("Value error, ").replace("Input should be", "expected")
+            msg = f"{field}: {text}" if "got" in text else f"{field}: {text}, got {actual!r}"
+        line = None
+        for n in range(len(loc), -1, -1):
+            if loc[:n] in lines:
+                line = lines[loc[:n]]
+                break
+        if line is not None:
+            msg += f" (line {line})"
+        if msg not in out:
+            out.append(msg)
+    return out
+
+
+def parse_scenario(text: str, overrides: list[str] | None = None, source: str = "<string>") -> Scenario:
+    """Parse and validate a scenario from YAML text plus ``KEY=VALUE`` overrides."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{source}: expected valid YAML, got a parse error: {exc}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"<scenario>: expected a mapping at the top level, got {type(data).__name__}")
+    for assignment in overrides or []:
+        apply_override(data, assignment)
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_format_errors(exc, _yaml_lines(text))) from None
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Read a scenario file; raise :class:`ScenarioError` naming every bad field."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"scenario: expected a readable file, got {str(p)!r} ({exc.strerror})") from exc
+    return parse_scenario(text, overrides, source=str(p))

@@ -1,0 +1,115 @@
+"""zenoh session setup: a :class:`zenoh.Config` from the scenario's ``network`` section.
+
+The topology is configuration only: ``mode: peer`` (a mesh: every process connects to the entry
+endpoint and gossip-scouting links the rest) or ``mode: client`` (everything through a router).
+A user's JSON5 zenoh config file, when given, is the base and the scenario's values are applied
+on top of it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from swarm.errors import InputError
+from swarm.scenario import Network
+
+log = logging.getLogger(__name__)
+
+# Control traffic must not be lost silently under load (zenoh's default is DROP).
+CONGESTION = zenoh.CongestionControl.BLOCK
+RELIABILITY = zenoh.Reliability.RELIABLE
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """Where one process listens and what it connects to, plus its zenoh mode."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast: bool = False
+    config_file: str | None = None
+    extra: dict[str, object] = field(default_factory=dict)
+
+
+def endpoints_from(
+    network: Network,
+    *,
+    mode: str | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    config_file: str | None = None,
+) -> Endpoints:
+    """Scenario ``network`` section with command-line overrides applied (None = keep)."""
+    return Endpoints(
+        mode=mode or network.mode,
+        listen=tuple(network.listen if listen is None else listen),
+        connect=tuple(network.connect if connect is None else connect),
+        multicast=network.multicast,
+        config_file=config_file,
+    )
+
+
+def make_config(ep: Endpoints) -> zenoh.Config:
+    """Build the zenoh configuration of one process."""
+    if ep.config_file:
+        path = Path(ep.config_file)
+        if not path.is_file():
+            raise InputError(f"--zenoh-config: expected a JSON5 file, got {str(path)!r} (not found)")
+        try:
+            conf = zenoh.Config.from_file(str(path))
+        except zenoh.ZError as exc:
+            raise InputError(f"--zenoh-config: expected a valid zenoh config, got {exc}") from exc
+    else:
+        conf = zenoh.Config()
+    if ep.mode not in {"peer", "client", "router"}:
+        raise InputError(f"mode: expected peer, client or router, got {ep.mode!r}")
+    conf.insert_json5("mode", json.dumps(ep.mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(ep.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(ep.connect)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(ep.multicast))
+    # Retry connecting forever at a short period: the entry node may start after us.
+    conf.insert_json5("connect/timeout_ms", "-1")
+    conf.insert_json5("connect/exit_on_failure", "false")
+    for key, value in ep.extra.items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def open_session(ep: Endpoints) -> zenoh.Session:
+    """Open a zenoh session; use it in a ``with`` block."""
+    zenoh.try_init_log_from_env()
+    return zenoh.open(make_config(ep))
+
+
+def free_tcp_locator(host: str = "127.0.0.1") -> str:
+    """A ``tcp/host:port`` locator on a port that is free right now (port 0 resolution)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return f"tcp/{host}:{s.getsockname()[1]}"
+
+
+def resolve_port_zero(locators: list[str] | tuple[str, ...]) -> list[str]:
+    """Replace ``tcp/HOST:0`` by a concrete free port so the endpoint can be advertised."""
+    out = []
+    for loc in locators:
+        if loc.startswith("tcp/") and loc.endswith(":0"):
+            host = loc[4:].rsplit(":", 1)[0].strip("[]")
+            out.append(free_tcp_locator(host))
+        else:
+            out.append(loc)
+    return out
+
+
+def declare_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A reliable, blocking JSON publisher (control traffic: never dropped silently)."""
+    return session.declare_publisher(
+        key, encoding=JSON, congestion_control=CONGESTION, reliability=RELIABILITY
+    )
