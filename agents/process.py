@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 
 from agents.core import AgentCore
+from agents.viz import AgentViz
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import Gossip, Sense, encode
@@ -28,6 +29,9 @@ class AgentOptions:
     peer_deadline_s: float = 5.0
     background_refit: bool = True
     stats_file: str | None = None
+    rrd: str | None = None
+    recording_id: str | None = None
+    map_every: int = 30  # ticks between GP-map images in the agent's recording part
 
 
 def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
@@ -38,6 +42,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     expected = set(sc.robots.ids) - {robot}
     stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "deadline_misses": 0, "ticks": 0}
     pending: int | None = None
+    last_counted_seq = 0
+    viz = AgentViz(robot, opts.rrd, opts.recording_id) if opts.rrd else None
     deadline = 0.0
     with open_session(ep) as session:
         pub_gossip = declare_pub(session, keys.gossip(robot))
@@ -71,9 +77,12 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                         payload = encode(gossip)
                         pub_gossip.put(payload)
                         stats["sent"] += 1
-                        if msg.tick != pending and (pending is None or msg.tick > pending):
+                        if gossip.seq > last_counted_seq:
+                            last_counted_seq = gossip.seq
                             stats["gossip_bytes"] += len(payload)
                             stats["gossip_count"] += 1
+                            if viz is not None and msg.tick % opts.map_every == 0:
+                                viz.log(msg.tick, core)
                         if core._result is not None and core.tick == msg.tick:
                             pub_cmd.put(encode(core._result[1]))  # a re-sent tick: re-send cmd
                         else:
@@ -105,4 +114,6 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
             s.undeclare()
         alive.close()
         core.close()
+    if viz is not None:
+        viz.close()
     return 0

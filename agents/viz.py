@@ -1,0 +1,42 @@
+"""The agent's own part of the run's recording: its GP posterior-mean map and HGP windows,
+in its own frame, at a low rate (``swarm run`` merges the parts into ``recording.rrd``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+
+from agents.core import AgentCore
+
+
+class AgentViz:
+    def __init__(self, robot: str, path: str, recording_id: str | None) -> None:
+        self.robot = robot
+        self.rec = rr.RecordingStream("swarm", recording_id=recording_id)
+        self.rec.save(path)
+
+    def log(self, tick: int, core: AgentCore) -> None:
+        self.rec.set_time("tick", sequence=tick)
+        base = f"agents/{self.robot}"
+        for ap, fix in core.fixes.items():
+            if not fix.ready or fix.search is None:
+                continue
+            gp = core.estimator.gps[ap]
+            lv = fix.search.levels[0]
+            half = lv.half_window
+            xs = np.linspace(lv.center[0] - half, lv.center[0] + half, 60)
+            ys = np.linspace(lv.center[1] - half, lv.center[1] + half, 60)
+            mu = gp.mean_grid(xs, ys)
+            norm = (mu - mu.min()) / max(float(np.ptp(mu)), 1e-9)
+            img = (255 * norm[::-1]).astype(np.uint8)  # image rows go down: flip y
+            self.rec.log(f"{base}/{ap}/map", rr.Image(img))
+            boxes = [lvl for lvl in fix.search.levels]
+            self.rec.log(f"{base}/{ap}/hgp", rr.Boxes2D(
+                centers=[b.center for b in boxes], half_sizes=[(b.half_window, b.half_window) for b in boxes],
+                labels=[f"L{i + 1}" for i in range(len(boxes))]))
+            self.rec.log(f"{base}/{ap}/estimate", rr.Points2D([(fix.x, fix.y)], radii=[0.03]))
+            self.rec.log(f"{base}/{ap}/samples", rr.Points2D(gp.X, radii=[0.01]))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()

@@ -1,0 +1,152 @@
+"""The ``swarm`` command (SPEC section 1). Exit codes: 0 ok, 2 invalid input, 1 other failure."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from swarm.errors import InputError
+from swarm.scenario import Scenario, load_scenario
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own errors are invalid input: exit 2
+        self.print_usage(sys.stderr)
+        print(f"error: arguments: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _net_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--mode", choices=["peer", "client"], help="zenoh mode (default: the scenario's)")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh locator to listen on")
+    p.add_argument("--listen-none", action="store_true", help="listen on nothing")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh locator to connect to")
+    p.add_argument("--zenoh-config", metavar="FILE", help="a JSON5 zenoh config file as the base")
+    p.add_argument("--log", metavar="FILE", help="log file (default: stderr)")
+    p.add_argument("--stats", metavar="FILE", help="write counters as JSON at exit")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="swarm", description="HGP-RL: Wi-Fi RSSI relative localization over zenoh")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="launch every process of a scenario on this machine")
+    r.add_argument("scenario")
+    r.add_argument("--out", type=Path)
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    r.add_argument("--viewer", action="store_true", help="open the rerun viewer on the live recording")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    v = sub.add_parser("validate", help="check a scenario and print it resolved")
+    v.add_argument("scenario")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    _net_args(sub.add_parser("router", help="a zenoh router"))
+    w = sub.add_parser("world", help="the world simulation process")
+    _net_args(w)
+    w.add_argument("--wait-logger", action="store_true", help="wait for a logger before tick 0")
+    w.add_argument("--deadline", type=float, default=10.0, help="lockstep seconds per tick before a miss")
+    a = sub.add_parser("agent", help="one robot's agent")
+    _net_args(a)
+    a.add_argument("--robot", required=True)
+    a.add_argument("--rrd", help="write this agent's GP maps and HGP windows to a rerun file")
+    a.add_argument("--recording-id")
+    a.add_argument("--peer-deadline", type=float, default=5.0)
+    lg = sub.add_parser("logger", help="record truth and estimates to a run folder")
+    _net_args(lg)
+    lg.add_argument("--out", type=Path, required=True)
+    lg.add_argument("--recording-id")
+    lg.add_argument("--rrd-name", default="recording.rrd")
+    b = sub.add_parser("bench", help="benchmarks and paper reproduction")
+    b.add_argument("experiment", choices=["core", "ap", "relative", "scalability", "rendezvous", "all"])
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--trials", type=int)
+    b.add_argument("--out", type=Path, default=Path("results"))
+    rp = sub.add_parser("replay", help="run the estimator offline over recorded RSSI trajectories")
+    rp.add_argument("files", nargs="+", type=Path)
+    rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    rp.add_argument("--scenario", default=None, help="scenario whose agent settings to use")
+    rp.add_argument("--starts", type=Path, help="CSV robot,x,y,heading of each start in a common frame")
+    rp.add_argument("--json", action="store_true")
+    rp.add_argument("--every", action="store_true", help="print the estimate after every sample")
+    return ap
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    return load_scenario(args.scenario, args.overrides)
+
+
+def _endpoints(args: argparse.Namespace, sc: Scenario):  # noqa: ANN202
+    from swarm.transport import endpoints_from
+
+    listen = [] if args.listen_none else args.listen
+    return endpoints_from(sc.network, mode=args.mode, listen=listen, connect=args.connect,
+                          config_file=args.zenoh_config)
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    cmd = args.command
+    if cmd == "validate":
+        sc = _scenario(args)
+        print(sc.to_yaml(), end="")
+        return 0
+    if cmd == "run":
+        from swarm.launcher import run
+
+        sc = _scenario(args)
+        if args.out is not None and args.out.exists() and any(args.out.iterdir()):
+            raise InputError(f"--out: expected a new or empty folder, got {str(args.out)!r} (not empty)")
+        return run(sc, args.out, viewer=args.viewer, quiet=args.quiet)
+    if cmd == "bench":
+        from swarm.bench import main as bench_main
+
+        return bench_main(args)
+    if cmd == "replay":
+        from swarm.replay import main as replay_main
+
+        return replay_main(args)
+    sc = _scenario(args)
+    from swarm.proc import setup_logging
+
+    setup_logging(f"{cmd}", args.log)
+    ep = _endpoints(args, sc)
+    if cmd == "router":
+        from swarm.router import main as router_main
+
+        return router_main(sc, ep)
+    if cmd == "world":
+        from sim_world.process import WorldOptions
+        from sim_world.process import main as world_main
+
+        return world_main(sc, ep, WorldOptions(deadline_s=args.deadline, wait_logger=args.wait_logger,
+                                               stats_file=args.stats))
+    if cmd == "agent":
+        from agents.process import AgentOptions
+        from agents.process import main as agent_main
+
+        if args.robot not in sc.robots.ids:
+            raise InputError(f"--robot: expected one of {sc.robots.ids}, got {args.robot!r}")
+        return agent_main(sc, args.robot, ep, AgentOptions(peer_deadline_s=args.peer_deadline,
+                                                           stats_file=args.stats, rrd=args.rrd,
+                                                           recording_id=args.recording_id))
+    if cmd == "logger":
+        from swarm.logger import LoggerOptions
+        from swarm.logger import main as logger_main
+
+        return logger_main(sc, args.out, ep, LoggerOptions(recording_id=args.recording_id,
+                                                           rrd_name=args.rrd_name, stats_file=args.stats))
+    raise AssertionError(cmd)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return dispatch(args)
+    except InputError as exc:
+        for line in exc.problems:
+            print(f"error: {line}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

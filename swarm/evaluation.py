@@ -1,0 +1,142 @@
+"""Metrics of a run (SPEC section 5), computed only from the run folder's CSV files.
+
+Truth of a relative position: ``p_i^j(t) = R(-theta_i(0)) (p_j(t) - p_i(0))``; truth of an AP in
+robot i's frame: ``R(-theta_i(0)) (p_AP - p_i(0))``. Errors are Euclidean (the paper's code
+reports per-coordinate RMS, i.e. Euclidean / sqrt(2)).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.scenario import Scenario
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def _frame(start: tuple[float, float, float], x: float, y: float) -> tuple[float, float]:
+    c, s = math.cos(start[2]), math.sin(start[2])
+    dx, dy = x - start[0], y - start[1]
+    return (c * dx + s * dy, -s * dx + c * dy)
+
+
+def percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": float("nan"), "p95": float("nan"), "p99": float("nan")}
+    a = np.asarray(values)
+    return {f"p{q}": float(np.percentile(a, q)) for q in (50, 95, 99)}
+
+
+def _rmse(errs: list[float]) -> float:
+    return float(math.sqrt(sum(e * e for e in errs) / len(errs))) if errs else float("nan")
+
+
+def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
+    """Accuracy metrics from ``truth.csv``, ``estimates.csv``, ``ap_estimates.csv``, ``timing.csv``."""
+    truth: dict[tuple[int, str], tuple[float, float, float]] = {}
+    for r in _read(run / "truth.csv"):
+        truth[(int(r["tick"]), r["robot"])] = (float(r["x"]), float(r["y"]), float(r["theta"]))
+    robots = sc.robots.ids
+    start = {rid: truth[(0, rid)] for rid in robots if (0, rid) in truth}
+    ticks_done = 1 + max((t for t, _ in truth), default=-1)
+    est: dict[tuple[int, str, str], tuple[float, float]] = {}
+    for r in _read(run / "estimates.csv"):
+        est[(int(r["tick"]), r["observer"], r["target"])] = (float(r["x"]), float(r["y"]))
+    warm = sc.metrics.warmup_ticks
+    final_from = sc.ticks - max(1, math.ceil(0.1 * sc.ticks))
+    errs, errs_final, per_obs = [], [], defaultdict(list)
+    triples = 0
+    for t in range(warm, ticks_done):
+        for i in robots:
+            for j in robots:
+                if i == j or i not in start or (t, j) not in truth:
+                    continue
+                triples += 1
+                e = est.get((t, i, j))
+                if e is None:
+                    continue
+                tx, ty = _frame(start[i], truth[(t, j)][0], truth[(t, j)][1])
+                err = math.hypot(e[0] - tx, e[1] - ty)
+                errs.append(err)
+                per_obs[i].append(err)
+                if t >= final_from:
+                    errs_final.append(err)
+    ap_pos = {ap.id: ap.position for ap in sc.access_points}
+    last_ap: dict[tuple[str, str], tuple[int, float, float]] = {}
+    for r in _read(run / "ap_estimates.csv"):
+        key = (r["robot"], r["ap"])
+        t = int(r["tick"])
+        if key not in last_ap or t >= last_ap[key][0]:
+            last_ap[key] = (t, float(r["x"]), float(r["y"]))
+    ap_ale: dict[str, float] = {}
+    for rid in robots:
+        errs_r = []
+        for ap, pos in ap_pos.items():
+            if (rid, ap) in last_ap and rid in start:
+                _, x, y = last_ap[(rid, ap)]
+                tx, ty = _frame(start[rid], *pos)
+                errs_r.append(math.hypot(x - tx, y - ty))
+        if errs_r:
+            ap_ale[rid] = float(np.mean(errs_r))
+    hgp, cyc = [], []
+    timing_path = run / "timing.csv"
+    if timing_path.exists():
+        for r in _read(timing_path):
+            hgp.append(float(r["hgp_ms"]))
+            cyc.append(float(r["cycle_ms"]))
+    return {
+        "scenario": sc.name,
+        "seed": sc.seed,
+        "ticks": sc.ticks,
+        "ticks_completed": ticks_done,
+        "robots": len(robots),
+        "rel_rmse_m": _rmse(errs),
+        "rel_rmse_final_m": _rmse(errs_final),
+        "rel_coverage": (len(errs) / triples) if triples else 0.0,
+        "rel_rmse_per_robot_m": {i: _rmse(per_obs[i]) for i in robots if per_obs[i]},
+        "ap_ale_m": ap_ale,
+        "ap_ale_mean_m": float(np.mean(list(ap_ale.values()))) if ap_ale else float("nan"),
+        "hgp_ms": percentiles(hgp),
+        "cycle_ms": percentiles(cyc),
+    }
+
+
+def format_table(s: dict[str, Any]) -> str:
+    """The summary table printed at the end of a run."""
+    def f(v: float, unit: str = "") -> str:
+        return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}{unit}"
+
+    lines = [
+        f"scenario {s['scenario']}  seed {s['seed']}  ticks {s['ticks_completed']}/{s['ticks']}  "
+        f"robots {s['robots']}  wall {s.get('wall_s', float('nan')):.1f} s",
+        "",
+        f"{'metric':<34}{'value':>14}",
+        "-" * 48,
+        f"{'relative RMSE (Euclidean)':<34}{f(s['rel_rmse_m'], ' m'):>14}",
+        f"{'relative RMSE, last 10% of ticks':<34}{f(s['rel_rmse_final_m'], ' m'):>14}",
+        f"{'coverage (triples with estimate)':<34}{f(s['rel_coverage']):>14}",
+    ]
+    for r, v in s["rel_rmse_per_robot_m"].items():
+        lines.append(f"{'  relative RMSE seen by ' + r:<34}{f(v, ' m'):>14}")
+    for r, v in s["ap_ale_m"].items():
+        lines.append(f"{'  AP error of ' + r + ' (last tick)':<34}{f(v, ' m'):>14}")
+    lines.append(f"{'AP error, mean':<34}{f(s['ap_ale_mean_m'], ' m'):>14}")
+    for k in ("hgp_ms", "cycle_ms"):
+        p = s[k]
+        lines.append(f"{k + ' p50/p95/p99':<34}{f(p['p50'])}/{f(p['p95'])}/{f(p['p99'])}".rstrip())
+    m = s.get("messages", {})
+    lines += [
+        f"{'gossip bytes per message':<34}{f(s.get('gossip_bytes_mean', float('nan'))):>14}",
+        f"{'messages sent/received/rejected':<34}{m.get('sent', 0)}/{m.get('received', 0)}/{m.get('rejected', 0)}",
+        f"{'deadline misses':<34}{s.get('deadline_misses', 0):>14}",
+    ]
+    return "\n".join(lines)
