@@ -102,12 +102,16 @@ class AgentCore:
         self.fixes = self.estimator.locate((s.odom.x, s.odom.y))
         self._hgp_ms = (self.clock() - t0) * 1e3
         self.seq += 1
+        pose = Pose(x=round(s.odom.x, 4), y=round(s.odom.y, 4), theta=round(s.odom.theta, 5))
         self._gossip = Gossip(v=1, robot=self.robot, seq=self.seq, tick=s.tick, ap=self._ap_dict(),
-                              pose=s.odom, frame_heading=self.heading.mean)
+                              pose=pose, frame_heading=round(self.heading.mean, 5))
         return self._gossip
 
     def _ap_dict(self) -> dict[str, ApEstimate]:
-        return {a: ApEstimate(x=f.x, y=f.y, var=f.var) for a, f in self.fixes.items() if f.ready}
+        # 0.1 mm and 4 significant digits of variance: far below the estimator's accuracy,
+        # and it keeps a one-AP gossip under 200 bytes
+        return {a: ApEstimate(x=round(f.x, 4), y=round(f.y, 4), var=float(f"{f.var:.4g}"))
+                for a, f in self.fixes.items() if f.ready}
 
     # ---------------------------------------------------------------- peers
     def on_gossip(self, g: Gossip) -> bool:

@@ -31,15 +31,16 @@ class EstimatorConfig:
     warmup_samples: int = 10
     resolutions: tuple[float, ...] = (0.1, 0.05, 0.025, 0.0125)
     grid: int = 30
-    restarts: int = 1
+    restarts: int = 1  # random restarts of the first fit; periodic refits warm-start only
     apply_lag: int = 5  # samples between starting a background refit and applying it
+    max_fit_samples: int = 120  # subset for the periodic hyperparameter refits
 
     @staticmethod
     def from_scenario(agent: object) -> EstimatorConfig:
         gp, hgp = agent.gp, agent.hgp  # type: ignore[attr-defined]
         return EstimatorConfig(gp.kernel, gp.mean, gp.max_samples, gp.retrain_every,
                                agent.warmup_samples, tuple(hgp.resolutions), hgp.grid,  # type: ignore[attr-defined]
-                               apply_lag=max(1, min(5, gp.retrain_every // 2)))
+                               apply_lag=max(1, gp.retrain_every - 1))
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ class RobotEstimator:
                 if ap in self._jobs:
                     continue
                 args = (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
-                        gp.mean_fn, self._rng(ap, n), self.cfg.restarts)
+                        gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
                 if self._pool is None:
                     gp.apply(*fit_model(*args))
                     self.refits += 1
@@ -140,7 +141,10 @@ class RobotEstimator:
             return {a: NOT_READY for a in self.ap_ids}
         out = {}
         for ap, gp in self.gps.items():
-            est = hgp_search(gp, center, self.cfg.resolutions, self.cfg.grid)
+            # the paper centres level 1 on the robot; with a path-loss mean we centre it on the
+            # fitted source, which may lie beyond the level-1 window around the robot
+            src = gp.mean_fn.source
+            est = hgp_search(gp, src if src is not None else center, self.cfg.resolutions, self.cfg.grid)
             var = est.var
             if gp.mean_fn.kind == "path_loss":
                 # the fitted source's own uncertainty bounds how sharp the HGP peak may claim to be

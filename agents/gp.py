@@ -89,11 +89,18 @@ def log_marginal_likelihood(
 
 def fit_hyperparameters(
     kind: KernelName, X: Array, r: Array, start: Hyper, rng: np.random.Generator,
-    restarts: int = 1,
+    restarts: int = 1, max_fit_samples: int | None = None,
 ) -> Hyper:
-    """Maximize the LML with L-BFGS-B in log space from ``start`` plus random restarts."""
+    """Maximize the LML with L-BFGS-B in log space from ``start`` plus random restarts.
+
+    With ``max_fit_samples`` the LML is evaluated on an evenly spaced subset of that size (in
+    path order): three hyperparameters need far fewer samples than the map, and the cost is cubic.
+    """
     if len(X) < 2:
         raise EstimationError(f"hyperparameter fit: expected >= 2 samples, got {len(X)}")
+    if max_fit_samples is not None and len(X) > max_fit_samples:
+        idx = np.linspace(0, len(X) - 1, max_fit_samples).round().astype(int)
+        X, r = X[idx], r[idx]
     lb = np.log([b[0] for b in BOUNDS])
     ub = np.log([b[1] for b in BOUNDS])
     scale = max(float(np.var(r)), 1e-2)
@@ -314,9 +321,10 @@ class GaussianProcess:
 
 def fit_model(kind: KernelName, mean_kind: MeanName, X: Array, y: Array, start: Hyper,
               previous_mean: MeanFunction | None, rng: np.random.Generator, restarts: int = 1,
-              optimize: bool = True) -> tuple[MeanFunction, Hyper]:
+              optimize: bool = True, max_fit_samples: int | None = None) -> tuple[MeanFunction, Hyper]:
     """The full (re)fit as a pure function of a data snapshot: mean first, then the kernel on
     the residuals. Safe to run in a worker thread; apply the result with :meth:`GaussianProcess.apply`."""
     mean_fn = fit_mean(mean_kind, X, y, previous=previous_mean)
-    hyper = fit_hyperparameters(kind, X, y - mean_fn(X), start, rng, restarts) if optimize else start
+    hyper = (fit_hyperparameters(kind, X, y - mean_fn(X), start, rng, restarts, max_fit_samples)
+             if optimize else start)
     return mean_fn, hyper

@@ -112,15 +112,16 @@ def grid_search(gp: GaussianProcess, center: Array | tuple[float, float], half: 
 
 def dense_search(gp: GaussianProcess, center: Array | tuple[float, float],
                  resolutions: list[float] | tuple[float, ...], n: int = 30) -> SourceEstimate:
-    """The paper's "Dense": the finest resolution over level 1's whole window (240 x 240 at the defaults)."""
-    half = n * resolutions[0] / 2.0
+    """The paper's "Dense": the finest resolution over level 1's whole window (233 x 233 at the
+    defaults: the paper's 240 x 240 spans n r_1 = 3 m, level 1 spans (n - 1) r_1 = 2.9 m)."""
+    half = (n - 1) * resolutions[0] / 2.0
     return grid_search(gp, center, half, resolutions[-1])
 
 
 def sparse_search(gp: GaussianProcess, center: Array | tuple[float, float],
                   resolutions: list[float] | tuple[float, ...], n: int = 30) -> SourceEstimate:
     """The paper's "Sparse": one grid at the coarsest resolution over level 1's window."""
-    half = n * resolutions[0] / 2.0
+    half = (n - 1) * resolutions[0] / 2.0
     return grid_search(gp, center, half, resolutions[0])
 
 

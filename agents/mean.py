@@ -74,10 +74,16 @@ def fit_constant(y: Array) -> MeanFunction:
     return MeanFunction("constant", (float(np.mean(y)),))
 
 
+# Prior on the exponent, eta ~ N(3, 0.5^2) (indoor propagation is typically 2-4): from a short
+# path, (A, eta, c) trade off against each other and eta alone runs to a bound without it.
+ETA_PRIOR = (3.0, 0.5)
+
+
 def _residual(p: Array, X: Array, y: Array) -> Array:
     A, eta, cx, cy = p
     d = np.maximum(np.hypot(X[:, 0] - cx, X[:, 1] - cy), D0)
-    return A - 10.0 * eta * np.log10(d) - y
+    prior = np.sqrt(len(X)) * (eta - ETA_PRIOR[0]) / ETA_PRIOR[1]
+    return np.append(A - 10.0 * eta * np.log10(d) - y, prior)
 
 
 def _jacobian(p: Array, X: Array, y: Array) -> Array:
@@ -85,12 +91,13 @@ def _jacobian(p: Array, X: Array, y: Array) -> Array:
     dx, dy = X[:, 0] - cx, X[:, 1] - cy
     d2 = np.maximum(dx * dx + dy * dy, D0 * D0)
     inside = (dx * dx + dy * dy) > D0 * D0
-    J = np.empty((len(X), 4))
-    J[:, 0] = 1.0
-    J[:, 1] = -10.0 * np.log10(np.sqrt(d2))
+    J = np.zeros((len(X) + 1, 4))
+    J[:-1, 0] = 1.0
+    J[:-1, 1] = -10.0 * np.log10(np.sqrt(d2))
     g = np.where(inside, 10.0 * eta / (LN10 * d2), 0.0)  # d/dc of -10 eta log10 |x - c|
-    J[:, 2] = g * dx
-    J[:, 3] = g * dy
+    J[:-1, 2] = g * dx
+    J[:-1, 3] = g * dy
+    J[-1, 1] = np.sqrt(len(X)) / ETA_PRIOR[1]
     return J
 
 
@@ -135,7 +142,7 @@ def fit_path_loss(
     assert best is not None
     # Gauss-Newton covariance sigma^2 (J^T J)^-1 of the source, sigma from a robust (MAD) scale
     J = _jacobian(best.x, X, y)
-    resid = _residual(best.x, X, y)
+    resid = _residual(best.x, X, y)[:-1]
     sigma = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
     try:
         cov = np.linalg.inv(J.T @ J + 1e-9 * np.eye(4)) * max(sigma, 1e-3) ** 2

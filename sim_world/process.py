@@ -31,7 +31,7 @@ ABSURD_FACTOR = 10.0  # a command beyond 10x the limits is an error, not somethi
 @dataclass(frozen=True)
 class WorldOptions:
     deadline_s: float = 10.0
-    resend_s: float = 0.5
+    resend_s: float = 2.0
     start_timeout_s: float = 60.0
     wait_logger: bool = False
     stats_file: str | None = None
@@ -64,6 +64,7 @@ class CommandBook:
         self.cmds = np.zeros((len(p.robot_ids), 2))
         self.have: set[str] = set()
         self.rejected = 0
+        self.duplicates = 0
         self.tick = 0
 
     def reset(self, tick: int, keep_latest: bool) -> None:
@@ -78,8 +79,10 @@ class CommandBook:
             self.rejected += 1
             return False
         if (lockstep and c.tick != self.tick) or (not lockstep and c.tick > self.tick):
-            if not (lockstep and c.tick < self.tick):  # a late duplicate of an old tick is benign
-                log.warning("cmd %s tick %d rejected (world at %d)", c.robot, c.tick, self.tick)
+            if lockstep and c.tick < self.tick:  # a re-send of an old tick: benign, not hostile
+                self.duplicates += 1
+                return False
+            log.warning("cmd %s tick %d rejected (world at %d)", c.robot, c.tick, self.tick)
             self.rejected += 1
             return False
         if abs(c.linear) > ABSURD_FACTOR * self.p.max_speed or abs(c.angular) > ABSURD_FACTOR * self.p.max_turn:
@@ -169,7 +172,8 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             if tick < sc.ticks - 1:
                 state = step(state, book.cmds, p)
             stats["ticks_completed"] = tick + 1
-        stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected)
+        stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected,
+                     duplicates=book.duplicates)
         log.info("done: %s", stats)
         write_stats(opts.stats_file, stats)
         token.undeclare()

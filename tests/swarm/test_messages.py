@@ -1,0 +1,91 @@
+"""Round trips and rejections of every wire message (SPEC section 4)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from swarm.errors import MessageError
+from swarm.messages import (
+    ApEstimate,
+    Cmd,
+    Estimate,
+    Gossip,
+    Neighbor,
+    Point,
+    Pose,
+    Sense,
+    Timing,
+    Truth,
+    decode,
+    encode,
+)
+
+P = Pose(x=0.5, y=-0.25, theta=1.5)
+SAMPLES = [
+    Sense(v=1, robot="r0", tick=12, t=0.396, odom=P, compass=1.57, rssi={"ap0": -43.0}),
+    Truth(v=1, tick=12, t=0.396, robots={"r0": P, "r1": P}, access_points={"ap0": Point(x=0.0, y=0.0)}),
+    Cmd(v=1, robot="r0", tick=12, linear=0.1, angular=0.3),
+    Gossip(v=1, robot="r0", seq=12, tick=12, ap={"ap0": ApEstimate(x=0.1, y=0.2, var=0.01)}, pose=P,
+           frame_heading=0.0),
+    Estimate(v=1, robot="r0", tick=12, ap={"ap0": ApEstimate(x=0.1, y=0.2, var=0.01)},
+             neighbors={"r1": Neighbor(x=1.0, y=2.0, cov=((0.1, 0.0), (0.0, 0.1)), age_ticks=0)},
+             timing=Timing(hgp_ms=0.5, cycle_ms=2.0), samples=123),
+]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(msg) -> None:
+    assert decode(encode(msg), type(msg)) == msg
+    assert json.loads(encode(msg))["v"] == 1
+
+
+def _cmd(**kw) -> bytes:
+    base = {"v": 1, "robot": "r0", "tick": 1, "linear": 0.1, "angular": 0.0}
+    base.update(kw)
+    return json.dumps({k: v for k, v in base.items() if v is not ...}).encode()
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"{not json",
+        b"\xff\xfe\x00",
+        b"[1, 2]",
+        _cmd(v=2),
+        _cmd(v=...),
+        _cmd(linear=...),
+        _cmd(linear="0.1"),
+        _cmd(tick=1.5),
+        b'{"v":1,"robot":"r0","tick":1,"linear":NaN,"angular":0}',
+        b'{"v":1,"robot":"r0","tick":1,"linear":Infinity,"angular":0}',
+        b'{"v":1,"robot":"r0","tick":1,"linear":1e999,"angular":0}',
+        _cmd(extra=1),
+        _cmd(robot="../etc"),
+        _cmd(tick=-1),
+        b"x" * 300_000,
+    ],
+    ids=["bad-json", "bad-utf8", "not-object", "wrong-version", "no-version", "missing-field",
+         "wrong-type", "float-tick", "nan", "infinity", "overflow-inf", "extra-field", "bad-robot",
+         "negative-tick", "oversize"],
+)
+def test_rejections_raise_only_message_error(payload: bytes) -> None:
+    with pytest.raises(MessageError):
+        decode(payload, Cmd)
+
+
+def test_estimate_cannot_name_itself() -> None:
+    bad = json.loads(encode(SAMPLES[4]))
+    bad["neighbors"] = {"r0": bad["neighbors"]["r1"]}
+    with pytest.raises(MessageError):
+        decode(json.dumps(bad), Estimate)
+
+
+def test_gossip_payload_under_200_bytes() -> None:
+    from swarm.messages import Gossip as G
+
+    g = G(v=1, robot="r12", seq=123456, tick=123456,
+          ap={"ap0": ApEstimate(x=-1.2345, y=0.9876, var=0.001234)},
+          pose=Pose(x=-1.2345, y=0.5432, theta=-3.14159), frame_heading=-2.71828)
+    assert len(encode(g)) <= 200
