@@ -1,0 +1,104 @@
+"""``swarm bench``: benchmarks measured side by side in one run (ratios, not absolute claims).
+
+``core``: for M = 100 and 300 samples in the paper's 3.2 m x 2 m arena, median ms of HGP
+(4 levels x 30 x 30), dense search (233 x 233 over level 1's window, same Kronecker evaluator),
+the same dense grid evaluated pointwise (no Kronecker), scikit-learn ``predict`` on HGP's
+4 x 30 x 30 grids, one incremental add, one hyperparameter refit (warm start, as the agent runs it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from agents.gp import GaussianProcess, fit_hyperparameters
+from agents.hgp import dense_search, hgp_search
+from agents.kernels import kernel
+
+RES = [0.1, 0.05, 0.025, 0.0125]
+
+
+def _median_ms(fn: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def _samples(m: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X = np.column_stack([rng.uniform(-1.6, 1.6, m), rng.uniform(-1.0, 1.0, m)])
+    d = np.maximum(np.hypot(*X.T), 0.05)
+    return X, -20 - 30 * np.log10(d) + rng.normal(0, 2, m) + rng.normal(0, 2, m)
+
+
+def bench_core(repeat: int = 15) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+    for m in (300, 100):
+        X, y = _samples(m + 1, m)
+        gp = GaussianProcess("rbf", "path_loss", m + 1).fit(X[:m], y[:m], rng=np.random.default_rng(0))
+        center = X[m - 1]
+        h = hgp_search(gp, center, RES, 30)
+        grids = [(np.linspace(lv.center[0] - lv.half_window, lv.center[0] + lv.half_window, 30),
+                  np.linspace(lv.center[1] - lv.half_window, lv.center[1] + lv.half_window, 30)) for lv in h.levels]
+        pts = [np.column_stack([a.ravel(), b.ravel()]) for a, b in (np.meshgrid(xs, ys) for xs, ys in grids)]
+        resid = gp.y - gp.mean_fn(gp.X)
+        sk = GaussianProcessRegressor(ConstantKernel(gp.hyper.signal_var, "fixed") * RBF(gp.hyper.length, "fixed"),
+                                      alpha=gp.hyper.noise_var, optimizer=None).fit(gp.X, resid)
+        xs_d = np.linspace(center[0] - 1.45, center[0] + 1.45, 233)
+        ys_d = np.linspace(center[1] - 1.45, center[1] + 1.45, 233)
+        gx, gy = np.meshgrid(xs_d, ys_d)
+        P_dense = np.column_stack([gx.ravel(), gy.ravel()])
+
+        def dense_pointwise() -> None:
+            mu = kernel("rbf", P_dense, gp.X, gp.hyper.signal_var, gp.hyper.length) @ gp._alpha
+            np.argmax(mu + gp.mean_fn(P_dense))
+
+        def add_one() -> None:
+            g2 = GaussianProcess.__new__(GaussianProcess)
+            g2.__dict__.update(gp.__dict__)
+            g2.add(X[m], y[m])
+
+        row = {
+            "hgp_ms": _median_ms(lambda: hgp_search(gp, center, RES, 30), repeat * 4),
+            "dense_ms": _median_ms(lambda: dense_search(gp, center, RES, 30), repeat),
+            "dense_pointwise_ms": _median_ms(dense_pointwise, max(3, repeat // 3)),
+            "sklearn_ms": _median_ms(lambda: [sk.predict(p) for p in pts], repeat),
+            "add_ms": _median_ms(add_one, repeat * 4),
+            "fit_ms": _median_ms(lambda: fit_hyperparameters("rbf", gp.X, resid, gp.hyper,
+                                                             np.random.default_rng(0), 0, 120), max(3, repeat // 3)),
+        }
+        row["dense_over_hgp"] = row["dense_ms"] / row["hgp_ms"]
+        row["dense_pointwise_over_hgp"] = row["dense_pointwise_ms"] / row["hgp_ms"]
+        row["sklearn_over_hgp"] = row["sklearn_ms"] / row["hgp_ms"]
+        out[f"M{m}"] = row
+    return out
+
+
+def format_core(res: dict[str, dict[str, float]]) -> str:
+    cols = ["hgp_ms", "dense_ms", "dense_pointwise_ms", "sklearn_ms", "add_ms", "fit_ms",
+            "dense_over_hgp", "dense_pointwise_over_hgp", "sklearn_over_hgp"]
+    lines = ["| M | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for m, row in res.items():
+        lines.append(f"| {m[1:]} | " + " | ".join(f"{row[c]:.3f}" for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.experiment != "core":
+        from swarm.errors import InputError
+
+        raise InputError(f"bench: expected experiment 'core' (the others are not built yet), got {args.experiment!r}")
+    res = bench_core()
+    print(json.dumps(res, indent=1) if args.json else format_core(res))
+    return 0
