@@ -50,8 +50,8 @@ class Hyper:
 
     @staticmethod
     def from_log(theta: Array) -> Hyper:
-        s, l, n = np.exp(theta)
-        return Hyper(float(s), float(l), float(n))
+        s, ell, n = np.exp(theta)
+        return Hyper(float(s), float(ell), float(n))
 
 
 def log_marginal_likelihood(
@@ -130,9 +130,9 @@ def _chol_append(L: Array, k_new: Array, k_self: float) -> Array:
     out = np.zeros((M + 1, M + 1))
     out[:M, :M] = L
     if M:
-        l = solve_triangular(L, k_new, lower=True, check_finite=False)
-        out[M, :M] = l
-        d = k_self - l @ l
+        row = solve_triangular(L, k_new, lower=True, check_finite=False)
+        out[M, :M] = row
+        d = k_self - row @ row
     else:
         d = k_self
     out[M, M] = np.sqrt(max(d, JITTER))

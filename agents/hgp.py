@@ -99,10 +99,10 @@ def grid_search(gp: GaussianProcess, center: Array | tuple[float, float], half: 
                 resolution: float) -> SourceEstimate:
     """Single-grid argmax over ``center +/- half`` at ``resolution`` (Dense and Sparse baselines)."""
     c = np.asarray(center, dtype=float)
-    n = int(round(2 * half / resolution)) + 1
+    n = round(2 * half / resolution) + 1
     xs, ys = _axes(c, half, n)
     mu = gp.mean_grid(xs, ys)
-    iy, ix = np.unravel_index(int(np.argmax(mu)), mu.shape)
+    iy, ix = np.unravel_index(np.argmax(mu), mu.shape)
     arg = np.array([xs[ix], ys[iy]])
     post_std = float(np.sqrt(gp.var_at(arg[None, :])[0]))
     h = xs[1] - xs[0]

@@ -47,7 +47,7 @@ def kernel_and_grads(
     dK/dlog(l) = s2 * s^2 (1 + s) / 3 * exp(-s).
     """
     K = kernel_from_sqdist(name, r2, signal_var, length)
-    if name == "rbf":  # noqa: SIM108
+    if name == "rbf":
         dl = K * (r2 / length**2)
     else:
         s = SQRT5 * np.sqrt(np.maximum(r2, 0.0)) / length

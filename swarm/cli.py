@@ -76,7 +76,7 @@ def _scenario(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario, args.overrides)
 
 
-def _endpoints(args: argparse.Namespace, sc: Scenario):  # noqa: ANN202
+def _endpoints(args: argparse.Namespace, sc: Scenario):
     from swarm.transport import endpoints_from
 
     listen = [] if args.listen_none else args.listen

@@ -73,7 +73,7 @@ class Inbox:
         self.rejected: Counter[str] = Counter()
         self._warn = RateLimitedLog(log)
 
-    def callback(self, channel: str):  # noqa: ANN201 - zenoh callback factory
+    def callback(self, channel: str):
         """A zenoh subscriber callback that only enqueues (never blocks zenoh's thread long)."""
 
         def on_sample(sample: Any) -> None:

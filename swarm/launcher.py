@@ -71,7 +71,7 @@ class Progress:
     def on_truth(self, sample: Any) -> None:
         try:
             m = decode(sample.payload.to_bytes(), Truth)
-        except Exception:  # noqa: BLE001 - progress display only
+        except Exception:
             return
         with self.lock:
             if not self.start:
@@ -84,7 +84,7 @@ class Progress:
     def on_estimate(self, sample: Any) -> None:
         try:
             m = decode(sample.payload.to_bytes(), Estimate)
-        except Exception:  # noqa: BLE001
+        except Exception:
             return
         with self.lock:
             tr, st = self.truth.get(m.tick), self.start.get(m.robot)

@@ -15,7 +15,7 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, ClassVar
 
 import numpy as np
 import rerun as rr
@@ -42,7 +42,7 @@ class LoggerOptions:
 class CsvSet:
     """The run's CSV files, opened once, flushed on every tick boundary."""
 
-    HEADERS = {
+    HEADERS: ClassVar[dict[str, list[str]]] = {
         "truth.csv": ["tick", "robot", "x", "y", "theta"],
         "sense.csv": ["tick", "robot", "ap", "rssi", "odom_x", "odom_y", "odom_theta", "compass"],
         "estimates.csv": ["tick", "observer", "target", "x", "y"],

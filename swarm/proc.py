@@ -60,7 +60,7 @@ class Liveliness:
     def _on(self, sample: zenoh.Sample) -> None:
         try:
             role, ident = self.keys.role_of_alive(str(sample.key_expr))
-        except Exception:  # noqa: BLE001 - a foreign token must never kill zenoh's thread
+        except Exception:
             return
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._lock:

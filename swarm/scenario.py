@@ -7,6 +7,7 @@ into one :class:`~swarm.errors.ScenarioError` whose lines read
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -107,7 +108,7 @@ class HGPConfig(_Frozen):
         r = self.resolutions
         if len(r) != self.levels:
             raise ValueError(f"resolutions: expected {self.levels} values (levels), got {len(r)}")
-        if any(b >= a for a, b in zip(r, r[1:], strict=False)):
+        if any(b >= a for a, b in itertools.pairwise(r)):
             raise ValueError(f"resolutions: expected strictly decreasing, got {r}")
         return self
 

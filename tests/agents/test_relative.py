@@ -27,7 +27,7 @@ def test_exact_when_ap_estimates_exact(ax, ay, si_x, si_y, sj_x, sj_y, pj_x, pj_
     pj_world = np.array([pj_x, pj_y])
     a_i, _, _, _ = _view(si, hi, si, ap)
     a_j, p_j, _, _ = _view(sj, hj, pj_world, ap)
-    p, cov = relative_position(a_i, 0.0, a_j, 0.0, p_j, hi, hj)
+    p, _cov = relative_position(a_i, 0.0, a_j, 0.0, p_j, hi, hj)
     truth = rot(-hi) @ (pj_world - si)
     np.testing.assert_allclose(p, truth, atol=1e-9)
     # moving the whole world (AP, starts, robot) by (dx, dy) changes nothing

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from sim_world.core import WorldParams, clamp_commands, in_start_frame, initial_state, observe, step
@@ -29,7 +31,7 @@ def test_bounds_speed_and_no_overlap_over_long_runs() -> None:
     p = _world()
     states, _ = _rollout(p, 1500)
     r = p.diameter / 2
-    for a, b in zip(states, states[1:], strict=False):
+    for a, b in itertools.pairwise(states):
         xy = b.poses[:, :2]
         assert (xy[:, 0] >= p.x_bounds[0] + r - 1e-12).all() and (xy[:, 0] <= p.x_bounds[1] - r + 1e-12).all()
         assert (xy[:, 1] >= p.y_bounds[0] + r - 1e-12).all() and (xy[:, 1] <= p.y_bounds[1] - r + 1e-12).all()

@@ -83,9 +83,7 @@ def test_estimate_cannot_name_itself() -> None:
 
 
 def test_gossip_payload_under_200_bytes() -> None:
-    from swarm.messages import Gossip as G
-
-    g = G(v=1, robot="r12", seq=123456, tick=123456,
+    g = Gossip(v=1, robot="r12", seq=123456, tick=123456,
           ap={"ap0": ApEstimate(x=-1.2345, y=0.9876, var=0.001234)},
           pose=Pose(x=-1.2345, y=0.5432, theta=-3.14159), frame_heading=-2.71828)
     assert len(encode(g)) <= 200
