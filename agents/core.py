@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.ap_posterior import Gaussian2
 from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
+from agents.channel import fused_prior
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.relative import FrameView, locate_neighbor
-from swarm.messages import ApEstimate, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing
+from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing
 from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
@@ -67,7 +69,7 @@ class AgentCore:
         self.index = int(robot[1:])
         self.clock = clock
         self.lockstep = scenario.clock == "lockstep"
-        self.estimator = RobotEstimator(EstimatorConfig.from_scenario(scenario.agent),
+        self.estimator = RobotEstimator(EstimatorConfig.from_scenario(scenario.agent, scenario.arena),
                                         [ap.id for ap in scenario.access_points],
                                         seed=scenario.seed * 1000 + self.index, background=background,
                                         deterministic=self.lockstep)
@@ -99,6 +101,8 @@ class AgentCore:
         self._result = None
         self.pose = (s.odom.x, s.odom.y, s.odom.theta)
         self.heading.add(s.compass - s.odom.theta)
+        self.estimator.frame_heading = self.heading.mean
+        self.estimator.channel_prior = self._channel_prior()
         self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi))
         t0 = self.clock()
         self.fixes = self.estimator.locate((s.odom.x, s.odom.y))
@@ -106,14 +110,42 @@ class AgentCore:
         self.seq += 1
         pose = Pose(x=round(s.odom.x, 4), y=round(s.odom.y, 4), theta=round(s.odom.theta, 5))
         self._gossip = Gossip(v=1, robot=self.robot, seq=self.seq, tick=s.tick, ap=self._ap_dict(),
-                              pose=pose, frame_heading=round(self.heading.mean, 5))
+                              pose=pose, frame_heading=round(self.heading.mean, 5),
+                              channel=self._channel_dict())
         return self._gossip
 
     def _ap_dict(self) -> dict[str, ApEstimate]:
-        # 0.1 mm and 4 significant digits of variance: far below the estimator's accuracy,
-        # and it keeps a one-AP gossip under 200 bytes
-        return {a: ApEstimate(x=round(f.x, 4), y=round(f.y, 4), var=float(f"{f.var:.4g}"))
+        # 0.1 mm and 4 significant digits of (co)variance: far below the estimator's accuracy,
+        # and it keeps a one-AP gossip under 300 bytes
+        return {a: ApEstimate(x=round(f.x, 4), y=round(f.y, 4), var=_sig(f.var),
+                              cov=_psd_round(f.cov) if f.cov is not None else None)
                 for a, f in self.fixes.items() if f.ready}
+
+    def _channel_dict(self) -> dict[str, ChannelSummary] | None:
+        """This robot's own evidence about each AP's channel (never the fused prior)."""
+        out = {}
+        for a, f in self.fixes.items():
+            if f.ready and f.posterior is not None:
+                own = f.posterior.own_beta
+                info = np.linalg.inv(own.cov)
+                out[a] = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),
+                                        info=_psd_round((info[0, 0], info[0, 1], info[1, 1])))
+        return out or None
+
+    def _channel_prior(self) -> dict[str, Gaussian2]:
+        """Per AP: the base prior times every peer's latest own-evidence summary."""
+        out: dict[str, Gaussian2] = {}
+        for ap in self.estimator.ap_ids:
+            own = []
+            for rid in sorted(self.peers):
+                g = self.peers[rid].latest
+                if g is not None and g.channel and ap in g.channel:
+                    c = g.channel[ap]
+                    info = np.array([[c.info[0], c.info[1]], [c.info[1], c.info[2]]])
+                    own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(info)))
+            if own:
+                out[ap] = fused_prior(own)
+        return out
 
     # ---------------------------------------------------------------- peers
     def on_gossip(self, g: Gossip) -> bool:
@@ -155,15 +187,15 @@ class AgentCore:
         """Relative positions of every peer (Eq. 11), the estimate and the motion command."""
         if self._result is not None:
             return self._result
-        me = FrameView({a: (f.x, f.y, f.var) for a, f in self.fixes.items() if f.ready},
+        me = FrameView({a: ((f.x, f.y), f.cov2) for a, f in self.fixes.items() if f.ready},
                        self.pose[:2], self.heading.mean, self.heading.var)
         neighbors: dict[str, Neighbor] = {}
         for rid in sorted(self.peers):
             g = self._peer_gossip(tick, self.peers[rid])
             if g is None or not me.ap:
                 continue
-            view = FrameView({a: (e.x, e.y, e.var) for a, e in g.ap.items()}, (g.pose.x, g.pose.y),
-                             g.frame_heading)
+            view = FrameView({a: ((e.x, e.y), _cov2(e)) for a, e in g.ap.items()},
+                             (g.pose.x, g.pose.y), g.frame_heading)
             fix = locate_neighbor(me, view)
             if fix is not None:
                 neighbors[rid] = Neighbor(x=fix.position[0], y=fix.position[1], cov=fix.cov,
@@ -198,3 +230,20 @@ class AgentCore:
 
     def close(self) -> None:
         self.estimator.close()
+
+
+def _sig(v: float) -> float:
+    return float(f"{v:.4g}")
+
+
+def _psd_round(c: tuple[float, float, float]) -> tuple[float, float, float]:
+    """4 significant digits; the off-diagonal shrunk by 0.1 % so rounding keeps it PSD."""
+    xx, xy, yy = c
+    return _sig(xx), _sig(xy * (1.0 - 1e-3)), _sig(yy)
+
+
+def _cov2(e: ApEstimate) -> np.ndarray:
+    if e.cov is None:
+        return e.var * np.eye(2)
+    xx, xy, yy = e.cov
+    return np.array([[xx, xy], [xy, yy]])

@@ -10,22 +10,62 @@ from __future__ import annotations
 
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.gp import GaussianProcess, Hyper, fit_model
+from agents.ap_posterior import BASE_PRIOR, ApPosterior, DenseNoise, Gaussian2, PriorBox, ap_posterior, log_distance
+from agents.gp import GaussianProcess, Hyper, fit_hyperparameters, fit_model
 from agents.hgp import SourceEstimate, hgp_search
-from agents.kernels import KernelName
-from agents.mean import MeanFunction, MeanName
+from agents.kernels import KernelName, kernel
 
 Array = NDArray[np.float64]
+EstimatorMean = Literal["bayes", "path_loss", "constant"]
+# The residual GP of the Bayesian model may be far shorter than a radio map's: a 1 cm shadowing
+# cell revisited (a robot turning in place) is one draw, not many.
+BAYES_BOUNDS = ((1e-2, 1e4), (0.004, 20.0), (1e-2, 1e3))
+BAYES_STARTS = (Hyper(4.0, 0.01, 4.0), Hyper(4.0, 1.0, 4.0))
+FIRST_FIT_ROUNDS = 2  # alternations of (AP posterior, hyperparameters) on the first fit
+
+
+@dataclass(frozen=True)
+class BayesFit:
+    """A refit of the Bayesian model: hyperparameters and the AP posterior they give."""
+
+    hyper: Hyper
+    posterior: ApPosterior
+
+
+def fit_bayes(kind: KernelName, X: Array, y: Array, start: Hyper, prior: Gaussian2, box: PriorBox,
+              grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
+              max_fit_samples: int | None) -> BayesFit:
+    """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
+    the marginal likelihood with the log-distance basis marginalised at the posterior mean
+    (GPML Eq. 2.43). Pure: safe in a worker thread."""
+    hyper = start
+    rounds = FIRST_FIT_ROUNDS if c_hat is None else 1
+    for _ in range(rounds):
+        if c_hat is None:
+            c_hat = _posterior(kind, X, y, hyper, prior, box, grid, levels).mean
+        H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c_hat)[None, :], X)[0]])
+        hyper = fit_hyperparameters(kind, X, y - H @ prior.mean, hyper, rng, 0, max_fit_samples,
+                                    (H, prior.cov), bounds=BAYES_BOUNDS, starts=BAYES_STARTS)
+        c_hat = None
+    return BayesFit(hyper, _posterior(kind, X, y, hyper, prior, box, grid, levels))
+
+
+def _posterior(kind: KernelName, X: Array, y: Array, hyper: Hyper, prior: Gaussian2, box: PriorBox,
+               grid: int, levels: int) -> ApPosterior:
+    K = kernel(kind, X, X, hyper.signal_var, hyper.length)
+    K[np.diag_indices(len(y))] += hyper.noise_var
+    return ap_posterior(X, y, DenseNoise(K), box, prior, grid=grid, levels=levels)
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
     kernel: KernelName = "rbf"
-    mean: MeanName = "path_loss"
+    mean: EstimatorMean = "bayes"
     max_samples: int = 300
     retrain_every: int = 10
     warmup_samples: int = 10
@@ -34,13 +74,15 @@ class EstimatorConfig:
     restarts: int = 1  # random restarts of the first fit; periodic refits warm-start only
     apply_lag: int = 5  # samples between starting a background refit and applying it
     max_fit_samples: int = 120  # subset for the periodic hyperparameter refits
+    box_half: tuple[float, float] = (3.2, 2.0)  # prior of the AP: within the arena's size of the start
 
     @staticmethod
-    def from_scenario(agent: object) -> EstimatorConfig:
+    def from_scenario(agent: object, arena: object | None = None) -> EstimatorConfig:
         gp, hgp = agent.gp, agent.hgp  # type: ignore[attr-defined]
+        half = (arena.width, arena.height) if arena is not None else EstimatorConfig.box_half  # type: ignore[attr-defined]
         return EstimatorConfig(gp.kernel, gp.mean, gp.max_samples, gp.retrain_every,
                                agent.warmup_samples, tuple(hgp.resolutions), hgp.grid,  # type: ignore[attr-defined]
-                               apply_lag=max(1, gp.retrain_every - 1))
+                               apply_lag=max(1, gp.retrain_every - 1), box_half=half)
 
 
 @dataclass(frozen=True)
@@ -52,6 +94,16 @@ class ApFix:
     y: float = 0.0
     var: float = float("inf")
     search: SourceEstimate | None = None
+    cov: tuple[float, float, float] | None = None  # (xx, xy, yy); None: isotropic ``var``
+    posterior: ApPosterior | None = None
+
+    @property
+    def cov2(self) -> Array:
+        """The 2x2 covariance (m^2)."""
+        if self.cov is None:
+            return self.var * np.eye(2)
+        xx, xy, yy = self.cov
+        return np.array([[xx, xy], [xy, yy]])
 
 
 NOT_READY = ApFix(False)
@@ -60,7 +112,7 @@ NOT_READY = ApFix(False)
 @dataclass
 class _Job:
     start_n: int
-    future: Future[tuple[MeanFunction, Hyper]]
+    future: Future[object]
 
 
 class RobotEstimator:
@@ -77,7 +129,8 @@ class RobotEstimator:
                  background: bool = False, deterministic: bool = True) -> None:
         self.cfg = cfg
         self.ap_ids = list(ap_ids)
-        self.gps = {a: GaussianProcess(cfg.kernel, cfg.mean, cfg.max_samples) for a in ap_ids}
+        gp_mean = "constant" if cfg.mean == "bayes" else cfg.mean  # bayes: the GP holds the data
+        self.gps = {a: GaussianProcess(cfg.kernel, gp_mean, cfg.max_samples) for a in ap_ids}
         self._pending: list[tuple[Array, dict[str, float]]] = []  # samples before the first fit
         self._seed = seed
         self.samples = 0
@@ -85,9 +138,20 @@ class RobotEstimator:
         self.deterministic = deterministic
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="refit") if background else None
         self._jobs: dict[str, _Job] = {}
+        self.bayes: dict[str, BayesFit] = {}
+        # set by the caller before :meth:`add`: the fused channel prior per AP and the heading of
+        # the own frame in the common reference (orients the AP's prior box)
+        self.channel_prior: dict[str, Gaussian2] = {}
+        self.frame_heading = 0.0
+
+    @property
+    def is_bayes(self) -> bool:
+        return self.cfg.mean == "bayes"
 
     @property
     def ready(self) -> bool:
+        if self.is_bayes:
+            return len(self.bayes) == len(self.ap_ids)
         return self.samples >= self.cfg.warmup_samples and all(g.n for g in self.gps.values())
 
     def _rng(self, ap: str, n: int) -> np.random.Generator:
@@ -98,6 +162,12 @@ class RobotEstimator:
         """Add one sample (position in the own frame, RSSI per AP seen)."""
         pos = np.asarray(position, dtype=float).reshape(2)
         self.samples += 1
+        if self.is_bayes:
+            for ap, value in rssi.items():
+                if ap in self.gps:
+                    self.gps[ap].append(pos, value)
+            self._schedule()
+            return
         if not self.ready:
             self._pending.append((pos, dict(rssi)))
             if self.samples >= self.cfg.warmup_samples:
@@ -119,34 +189,57 @@ class RobotEstimator:
         self._pending.clear()
         self.refits += 1
 
+    def _box(self) -> PriorBox:
+        # own frame: the start is the origin; the arena's axes are the common reference's
+        return PriorBox(np.zeros(2), np.array(self.cfg.box_half), -self.frame_heading)
+
+    def _job(self, ap: str, gp: GaussianProcess, n: int) -> tuple[object, tuple[object, ...]]:
+        if self.is_bayes:
+            prev = self.bayes.get(ap)
+            return fit_bayes, (self.cfg.kernel, gp.X.copy(), gp.y.copy(),
+                               prev.hyper if prev else gp.hyper,
+                               self.channel_prior.get(ap, BASE_PRIOR), self._box(), self.cfg.grid,
+                               len(self.cfg.resolutions), prev.posterior.mean if prev else None,
+                               self._rng(ap, n), self.cfg.max_fit_samples)
+        return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
+                           gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
+
+    def _apply(self, ap: str, result: object) -> None:
+        if isinstance(result, BayesFit):
+            self.bayes[ap] = result
+        else:
+            self.gps[ap].apply(*result)  # type: ignore[misc]
+        self.refits += 1
+
     def _schedule(self) -> None:
         n = self.samples
-        for ap, gp in self.gps.items():
+        for ap in self.gps:
             job = self._jobs.get(ap)
             due = n >= job.start_n + self.cfg.apply_lag if job is not None else False
             if job is not None and (due if self.deterministic else job.future.done()):
-                gp.apply(*job.future.result())  # waits if the worker is late: deterministic
+                self._apply(ap, job.future.result())  # waits if the worker is late: deterministic
                 del self._jobs[ap]
-                self.refits += 1
-        if (n - self.cfg.warmup_samples) % self.cfg.retrain_every == 0:
-            for ap, gp in self.gps.items():
-                if ap in self._jobs:
-                    continue
-                args = (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
-                        gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
-                if self._pool is None:
-                    # inline: compute now, but apply at the same sample as a worker's result,
-                    # so inline and background runs give identical estimates
-                    done: Future[tuple[MeanFunction, Hyper]] = Future()
-                    done.set_result(fit_model(*args))
-                    self._jobs[ap] = _Job(n, done)
-                else:
-                    self._jobs[ap] = _Job(n, self._pool.submit(fit_model, *args))
+        if n < self.cfg.warmup_samples or (n - self.cfg.warmup_samples) % self.cfg.retrain_every:
+            return
+        for ap, gp in self.gps.items():
+            if ap in self._jobs or gp.n < 2:
+                continue
+            fn, args = self._job(ap, gp, n)
+            if self._pool is None:
+                # inline: compute now, but apply at the same sample as a worker's result,
+                # so inline and background runs give identical estimates
+                done: Future[object] = Future()
+                done.set_result(fn(*args))  # type: ignore[operator]
+                self._jobs[ap] = _Job(n, done)
+            else:
+                self._jobs[ap] = _Job(n, self._pool.submit(fn, *args))  # type: ignore[arg-type]
 
     def locate(self, center: Array | tuple[float, float]) -> dict[str, ApFix]:
-        """HGP search for every AP, centred on ``center`` (the robot's position)."""
+        """The AP estimate of every AP: the posterior (bayes), else HGP centred on ``center``."""
         if not self.ready:
             return {a: NOT_READY for a in self.ap_ids}
+        if self.is_bayes:
+            return {ap: _posterior_fix(fit.posterior) for ap, fit in self.bayes.items()}
         out = {}
         for ap, gp in self.gps.items():
             # the paper centres level 1 on the robot; with a path-loss mean we centre it on the
@@ -163,3 +256,9 @@ class RobotEstimator:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _posterior_fix(p: ApPosterior) -> ApFix:
+    c = p.cov
+    return ApFix(True, float(p.mean[0]), float(p.mean[1]), p.var,
+                 cov=(float(c[0, 0]), float(c[0, 1]), float(c[1, 1])), posterior=p)

@@ -55,11 +55,14 @@ class Hyper:
 
 
 def log_marginal_likelihood(
-    kind: KernelName, r2: Array, r: Array, theta: Array, with_grad: bool = True
+    kind: KernelName, r2: Array, r: Array, theta: Array, with_grad: bool = True,
+    extra: Array | None = None,
 ) -> tuple[float, Array]:
     """LML and its gradient w.r.t. ``theta = log(signal_var, length, noise_var)``.
 
     ``r2`` holds the training inputs' pairwise squared distances (computed once per fit).
+    ``extra`` is a fixed covariance added to ``K``: ``H B H^T`` for explicit basis functions
+    with a Gaussian prior on their weights (R&W Eq. 2.43; ``r`` is then ``y - H b``).
     Gradient: ``d LML / d theta_j = 1/2 tr((alpha alpha^T - K^{-1}) dK/dtheta_j)``
     (R&W Eq. 5.9); every dK is symmetric, so the trace is an elementwise sum.
     """
@@ -68,6 +71,8 @@ def log_marginal_likelihood(
     K, dK_s, dK_l = kernel_and_grads(kind, r2, s2, ell)
     Kn = K.copy()
     Kn[np.diag_indices(M)] += n2 + JITTER
+    if extra is not None:
+        Kn += extra
     L, info = lapack.dpotrf(Kn, lower=1, clean=1, overwrite_a=1)
     if info != 0:
         return -1e25, np.zeros(3)
@@ -89,34 +94,41 @@ def log_marginal_likelihood(
 
 def fit_hyperparameters(
     kind: KernelName, X: Array, r: Array, start: Hyper, rng: np.random.Generator,
-    restarts: int = 1, max_fit_samples: int | None = None,
+    restarts: int = 1, max_fit_samples: int | None = None, basis: tuple[Array, Array] | None = None,
+    bounds: tuple[tuple[float, float], ...] = BOUNDS, starts: tuple[Hyper, ...] = (),
 ) -> Hyper:
     """Maximize the LML with L-BFGS-B in log space from ``start`` plus random restarts.
 
     With ``max_fit_samples`` the LML is evaluated on an evenly spaced subset of that size (in
     path order): three hyperparameters need far fewer samples than the map, and the cost is cubic.
+    ``basis = (H, B)`` marginalises explicit basis functions ``H`` (M x p) with weight covariance
+    ``B``: ``r`` must then be the residual of their prior mean. ``starts`` are further fixed
+    starting points.
     """
     if len(X) < 2:
         raise EstimationError(f"hyperparameter fit: expected >= 2 samples, got {len(X)}")
     if max_fit_samples is not None and len(X) > max_fit_samples:
         idx = np.linspace(0, len(X) - 1, max_fit_samples).round().astype(int)
         X, r = X[idx], r[idx]
-    lb = np.log([b[0] for b in BOUNDS])
-    ub = np.log([b[1] for b in BOUNDS])
+        if basis is not None:
+            basis = (basis[0][idx], basis[1])
+    extra = basis[0] @ basis[1] @ basis[0].T if basis is not None else None
+    lb = np.log([b[0] for b in bounds])
+    ub = np.log([b[1] for b in bounds])
     scale = max(float(np.var(r)), 1e-2)
-    starts = [np.clip(start.log(), lb, ub)]
+    thetas = [np.clip(h.log(), lb, ub) for h in (start, *starts)]
     for _ in range(restarts):
         # random restarts around the data's own scale
-        starts.append(np.clip(np.log([scale, 0.3, 0.25 * scale]) + rng.normal(0, 1.0, 3), lb, ub))
+        thetas.append(np.clip(np.log([scale, 0.3, 0.25 * scale]) + rng.normal(0, 1.0, 3), lb, ub))
 
     r2 = sqdist(X, X)
 
     def objective(theta: Array) -> tuple[float, Array]:
-        lml, g = log_marginal_likelihood(kind, r2, r, theta)
+        lml, g = log_marginal_likelihood(kind, r2, r, theta, extra=extra)
         return -lml, -g
 
-    best_theta, best_val = starts[0], np.inf
-    for t0 in starts:
+    best_theta, best_val = thetas[0], np.inf
+    for t0 in thetas:
         res = minimize(objective, t0, jac=True, method="L-BFGS-B", bounds=list(zip(lb, ub, strict=True)),
                        options={"maxiter": 100, "ftol": 1e-7, "gtol": 1e-4})
         if res.fun < best_val:
@@ -240,13 +252,25 @@ class GaussianProcess:
         self.y = np.append(self.y, float(y))
         self._alpha = cho_solve((self._L, True), self._resid())
 
-    def _evict(self, x_new: Array) -> None:
+    def append(self, x: Array, y: float) -> None:
+        """Add one sample to the data only (same thinning as :meth:`add`, no factor): for models
+        that build their own covariance at each refit."""
+        x = np.asarray(x, dtype=float).reshape(2)
+        if not (np.isfinite(x).all() and np.isfinite(y)):
+            raise EstimationError(f"append: expected a finite sample, got x={x}, y={y}")
+        if self.n >= self.max_samples:
+            self._evict(x, refactor=False)
+        self.X = np.vstack([self.X, x])
+        self.y = np.append(self.y, float(y))
+
+    def _evict(self, x_new: Array, refactor: bool = True) -> None:
         P = np.vstack([self.X, x_new])
         d2 = sqdist(P, P)
         d2[np.diag_indices(len(P))] = np.inf
         i, j = np.unravel_index(np.argmin(d2), d2.shape)
         victim = int(min(i, j))  # the older of the closest pair; the new sample is the last row
-        self._L = _chol_delete(self._L, victim)
+        if refactor:
+            self._L = _chol_delete(self._L, victim)
         self.X = np.delete(self.X, victim, axis=0)
         self.y = np.delete(self.y, victim)
         self.evicted += 1

@@ -6,7 +6,8 @@ Robot ``i`` knows the AP in its own frame (``a_i``), robot ``j`` tells it the AP
 
     p_i^j = a_i + R (p_j - a_j)                                            (Eq. 11)
 
-Covariance (first order): ``Sigma = var_i I + R (var_j I) R^T + J J^T var_psi`` with
+Covariance (first order): ``Sigma = S_i + R S_j R^T + J J^T var_psi`` (``S`` the AP posteriors'
+2x2 covariances; the two robots' samples are independent) with
 ``J = dR/dphi (p_j - a_j)`` and ``var_psi`` the sum of both frames' heading variances. With several
 APs, the per-AP estimates are fused by inverse-covariance weighting (their shared heading term is
 treated as independent, which makes the fused covariance slightly optimistic).
@@ -38,7 +39,7 @@ def drot(phi: float) -> Array:
 class FrameView:
     """What one robot knows of itself: AP estimates (own frame, var in m^2), pose, frame heading."""
 
-    ap: dict[str, tuple[float, float, float]]  # ap id -> (x, y, var)
+    ap: dict[str, tuple[tuple[float, float], Array]]  # ap id -> ((x, y), 2x2 covariance, m^2)
     position: tuple[float, float]
     frame_heading: float
     heading_var: float = 0.0
@@ -51,15 +52,19 @@ class RelativeFix:
     aps_used: tuple[str, ...]
 
 
-def relative_position(a_i: Array, var_i: float, a_j: Array, var_j: float, p_j: Array,
+def relative_position(a_i: Array, S_i: Array | float, a_j: Array, S_j: Array | float, p_j: Array,
                       psi_i: float, psi_j: float, heading_var: float = 0.0) -> tuple[Array, Array]:
-    """Eq. 11 for one AP; returns ``(p_i^j, Sigma)`` with ``Sigma`` of shape (2, 2)."""
+    """Eq. 11 for one AP; returns ``(p_i^j, Sigma)`` with ``Sigma`` of shape (2, 2).
+
+    ``S_i``, ``S_j``: the AP covariances (2x2, or a scalar per-axis variance)."""
     phi = psi_j - psi_i
     v = np.asarray(p_j, float) - np.asarray(a_j, float)
     R = rot(phi)
     p = np.asarray(a_i, float) + R @ v
     J = drot(phi) @ v
-    cov = var_i * np.eye(2) + var_j * (R @ R.T) + heading_var * np.outer(J, J)
+    S_i = S_i * np.eye(2) if np.isscalar(S_i) else np.asarray(S_i, float)
+    S_j = S_j * np.eye(2) if np.isscalar(S_j) else np.asarray(S_j, float)
+    cov = S_i + R @ S_j @ R.T + heading_var * np.outer(J, J)
     return p, 0.5 * (cov + cov.T)
 
 
@@ -86,9 +91,9 @@ def locate_neighbor(me: FrameView, peer: FrameView) -> RelativeFix | None:
         return None
     per_ap = []
     for ap in common:
-        ax, ay, av = me.ap[ap]
-        bx, by, bv = peer.ap[ap]
-        per_ap.append(relative_position(np.array([ax, ay]), av, np.array([bx, by]), bv,
+        a_i, S_i = me.ap[ap]
+        a_j, S_j = peer.ap[ap]
+        per_ap.append(relative_position(np.array(a_i), S_i, np.array(a_j), S_j,
                                         np.array(peer.position), me.frame_heading,
                                         peer.frame_heading, me.heading_var + peer.heading_var))
     p, S = fuse(per_ap)

@@ -1,7 +1,7 @@
 """Converters between the pure world core and wire messages, and the command book.
 
 Pure (no zenoh): the world process and the in-process lockstep simulation
-(:mod:`swarm.offline`) share them, so both see exactly the same messages.
+(:mod:`swarm.experiments.offline`) share them, so both see exactly the same messages.
 """
 
 from __future__ import annotations

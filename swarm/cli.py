@@ -98,11 +98,11 @@ def dispatch(args: argparse.Namespace) -> int:
             raise InputError(f"--out: expected a new or empty folder, got {str(args.out)!r} (not empty)")
         return run(sc, args.out, viewer=args.viewer, quiet=args.quiet)
     if cmd == "bench":
-        from swarm.bench import main as bench_main
+        from swarm.experiments.bench import main as bench_main
 
         return bench_main(args)
     if cmd == "replay":
-        from swarm.replay import main as replay_main
+        from swarm.experiments.replay import main as replay_main
 
         return replay_main(args)
     sc = _scenario(args)

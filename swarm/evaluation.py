@@ -36,6 +36,25 @@ def percentiles(values: list[float]) -> dict[str, float]:
     return {f"p{q}": float(np.percentile(a, q)) for q in (50, 95, 99)}
 
 
+CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of freedom
+
+
+def _inside95(dx: float, dy: float, r: dict[str, str]) -> bool | None:
+    """Whether the error ``(dx, dy)`` lies in the row's 95 % ellipse; None without a covariance."""
+    if "cov_xx" not in r or r["cov_xx"] in ("", None):
+        return None
+    xx, xy, yy = float(r["cov_xx"]), float(r["cov_xy"]), float(r["cov_yy"])
+    det = xx * yy - xy * xy
+    if not (det > 0 and math.isfinite(det)):
+        return False
+    return (yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D
+
+
+def _share(flags: list[bool | None]) -> float:
+    known = [f for f in flags if f is not None]
+    return float(sum(known) / len(known)) if known else float("nan")
+
+
 def _rmse(errs: list[float]) -> float:
     return float(math.sqrt(sum(e * e for e in errs) / len(errs))) if errs else float("nan")
 
@@ -48,12 +67,13 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
     robots = sc.robots.ids
     start = {rid: truth[(0, rid)] for rid in robots if (0, rid) in truth}
     ticks_done = 1 + max((t for t, _ in truth), default=-1)
-    est: dict[tuple[int, str, str], tuple[float, float]] = {}
+    est: dict[tuple[int, str, str], dict[str, str]] = {}
     for r in _read(run / "estimates.csv"):
-        est[(int(r["tick"]), r["observer"], r["target"])] = (float(r["x"]), float(r["y"]))
+        est[(int(r["tick"]), r["observer"], r["target"])] = r
     warm = sc.metrics.warmup_ticks
     final_from = sc.ticks - max(1, math.ceil(0.1 * sc.ticks))
     errs, errs_final, per_obs = [], [], defaultdict(list)
+    rel_in: list[bool | None] = []
     triples = 0
     for t in range(warm, ticks_done):
         for i in robots:
@@ -61,20 +81,26 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
                 if i == j or i not in start or (t, j) not in truth:
                     continue
                 triples += 1
-                e = est.get((t, i, j))
-                if e is None:
+                r = est.get((t, i, j))
+                if r is None:
                     continue
                 tx, ty = _frame(start[i], truth[(t, j)][0], truth[(t, j)][1])
-                err = math.hypot(e[0] - tx, e[1] - ty)
+                dx, dy = float(r["x"]) - tx, float(r["y"]) - ty
+                err = math.hypot(dx, dy)
+                rel_in.append(_inside95(dx, dy, r))
                 errs.append(err)
                 per_obs[i].append(err)
                 if t >= final_from:
                     errs_final.append(err)
     ap_pos = {ap.id: ap.position for ap in sc.access_points}
     last_ap: dict[tuple[str, str], tuple[int, float, float]] = {}
+    ap_in: list[bool | None] = []
     for r in _read(run / "ap_estimates.csv"):
         key = (r["robot"], r["ap"])
         t = int(r["tick"])
+        if t >= warm and r["robot"] in start and r["ap"] in ap_pos:
+            tx, ty = _frame(start[r["robot"]], *ap_pos[r["ap"]])
+            ap_in.append(_inside95(float(r["x"]) - tx, float(r["y"]) - ty, r))
         if key not in last_ap or t >= last_ap[key][0]:
             last_ap[key] = (t, float(r["x"]), float(r["y"]))
     ap_ale: dict[str, float] = {}
@@ -105,6 +131,8 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         "rel_rmse_per_robot_m": {i: _rmse(per_obs[i]) for i in robots if per_obs[i]},
         "ap_ale_m": ap_ale,
         "ap_ale_mean_m": float(np.mean(list(ap_ale.values()))) if ap_ale else float("nan"),
+        "ap_coverage95": _share(ap_in),
+        "rel_coverage95": _share(rel_in),
         "hgp_ms": percentiles(hgp),
         "cycle_ms": percentiles(cyc),
     }
@@ -130,6 +158,8 @@ def format_table(s: dict[str, Any]) -> str:
     for r, v in s["ap_ale_m"].items():
         lines.append(f"{'  AP error of ' + r + ' (last tick)':<34}{f(v, ' m'):>14}")
     lines.append(f"{'AP error, mean':<34}{f(s['ap_ale_mean_m'], ' m'):>14}")
+    lines.append(f"{'95% ellipse holds truth: AP / rel':<34}"
+                 f"{f(s.get('ap_coverage95', float('nan')))} / {f(s.get('rel_coverage95', float('nan')))}")
     for k in ("hgp_ms", "cycle_ms"):
         p = s[k]
         lines.append(f"{k + ' p50/p95/p99':<34}{f(p['p50'])}/{f(p['p95'])}/{f(p['p99'])}".rstrip())

@@ -38,10 +38,42 @@ class Point(_Msg):
     y: Finite
 
 
+NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+def _check_psd(xx: float, xy: float, yy: float, name: str) -> None:
+    if xx < 0 or yy < 0 or xx * yy - xy * xy < -1e-12 * max(xx * yy, 1e-300):
+        raise ValueError(f"{name}: expected a positive semi-definite [xx, xy, yy], got {[xx, xy, yy]}")
+
+
 class ApEstimate(_Msg):
     x: Finite
     y: Finite
-    var: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    var: NonNeg
+    cov: tuple[Finite, Finite, Finite] | None = None  # upper triangle [xx, xy, yy], m^2
+
+    @model_validator(mode="after")
+    def _psd(self) -> ApEstimate:
+        if self.cov is not None:
+            _check_psd(*self.cov, "cov")
+        return self
+
+
+class ChannelSummary(_Msg):
+    """One robot's own evidence about an AP's channel weights (cooperative calibration): its
+    posterior of ``(d0, eta)`` from its own samples under the common base prior, as a mean and an
+    information matrix (upper triangle)."""
+
+    d0: Finite
+    eta: Finite
+    info: tuple[Finite, Finite, Finite]
+
+    @model_validator(mode="after")
+    def _pd(self) -> ChannelSummary:
+        _check_psd(*self.info, "info")
+        if self.info[0] <= 0 or self.info[2] <= 0:
+            raise ValueError(f"info: expected positive definite, got {list(self.info)}")
+        return self
 
 
 class Versioned(_Msg):
@@ -78,6 +110,7 @@ class Gossip(Versioned):
     ap: Annotated[dict[ApId, ApEstimate], Field(max_length=64)]
     pose: Pose
     frame_heading: Finite
+    channel: Annotated[dict[ApId, ChannelSummary], Field(max_length=64)] | None = None
 
 
 class Neighbor(_Msg):

@@ -1,7 +1,7 @@
 """The run folder's CSV files (SPEC section 5): headers and the rows each message contributes.
 
 Pure (no zenoh, no rerun): the logger process and the in-process simulation
-(:mod:`swarm.offline`) write through this one module, so their files are comparable row for row.
+(:mod:`swarm.experiments.offline`) write through this one module, so their files are comparable row for row.
 """
 
 from __future__ import annotations
@@ -27,8 +27,10 @@ def estimate_rows(m: Estimate) -> dict[str, list[Row]]:
     """Rows of ``timing.csv``, ``ap_estimates.csv`` and ``estimates.csv`` from one estimate."""
     return {
         "timing.csv": [[m.tick, m.robot, m.timing.hgp_ms, m.timing.cycle_ms, m.samples]],
-        "ap_estimates.csv": [[m.tick, m.robot, ap, e.x, e.y, e.var] for ap, e in m.ap.items()],
-        "estimates.csv": [[m.tick, m.robot, tgt, n.x, n.y] for tgt, n in m.neighbors.items()],
+        "ap_estimates.csv": [[m.tick, m.robot, ap, e.x, e.y, e.var, *(e.cov or (e.var, 0.0, e.var))]
+                             for ap, e in sorted(m.ap.items())],
+        "estimates.csv": [[m.tick, m.robot, tgt, n.x, n.y, n.cov[0][0], n.cov[0][1], n.cov[1][1]]
+                          for tgt, n in sorted(m.neighbors.items())],
     }
 
 
@@ -38,8 +40,8 @@ class CsvSet:
     HEADERS: ClassVar[dict[str, list[str]]] = {
         "truth.csv": ["tick", "robot", "x", "y", "theta"],
         "sense.csv": ["tick", "robot", "ap", "rssi", "odom_x", "odom_y", "odom_theta", "compass"],
-        "estimates.csv": ["tick", "observer", "target", "x", "y"],
-        "ap_estimates.csv": ["tick", "robot", "ap", "x", "y", "var"],
+        "estimates.csv": ["tick", "observer", "target", "x", "y", "cov_xx", "cov_xy", "cov_yy"],
+        "ap_estimates.csv": ["tick", "robot", "ap", "x", "y", "var", "cov_xx", "cov_xy", "cov_yy"],
         "timing.csv": ["tick", "robot", "hgp_ms", "cycle_ms", "samples"],
     }
 

@@ -1,6 +1,6 @@
 """Behaviours: the pure controllers, and whole runs through the in-process lockstep simulation.
 
-The run tests use :func:`swarm.offline.simulate`, where agents receive only ``sense`` and peers'
+The run tests use :func:`swarm.experiments.offline.simulate`, where agents receive only ``sense`` and peers'
 ``gossip`` (never truth), exactly as in the distributed runtime (a test in ``tests/swarm`` checks
 the two give identical estimates).
 """
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from agents.behaviors import MotionLimits, WalkState, go_to, random_walk, rendezvous
+from swarm.experiments.offline import simulate
 from swarm.messages import Truth
-from swarm.offline import simulate
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 

@@ -55,9 +55,10 @@ def test_fusion_weights_by_inverse_covariance() -> None:
 
 
 def test_locate_neighbor_uses_common_aps_only() -> None:
-    me = FrameView({"a": (1.0, 0.0, 0.01), "b": (0.0, 1.0, 0.01)}, (0.0, 0.0), 0.0)
-    peer = FrameView({"b": (0.0, 1.0, 0.01), "c": (5.0, 5.0, 0.01)}, (0.5, 0.0), 0.0)
+    S = 0.01 * np.eye(2)
+    me = FrameView({"a": ((1.0, 0.0), S), "b": ((0.0, 1.0), S)}, (0.0, 0.0), 0.0)
+    peer = FrameView({"b": ((0.0, 1.0), S), "c": ((5.0, 5.0), S)}, (0.5, 0.0), 0.0)
     fix = locate_neighbor(me, peer)
     assert fix is not None and fix.aps_used == ("b",)
     np.testing.assert_allclose(fix.position, (0.5, 0.0))
-    assert locate_neighbor(me, FrameView({"z": (0, 0, 1)}, (0, 0), 0)) is None
+    assert locate_neighbor(me, FrameView({"z": ((0, 0), np.eye(2))}, (0, 0), 0)) is None

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from swarm import bench_report
-from swarm.bench_runs import spread
+from swarm.experiments import bench_report
+from swarm.experiments.bench_runs import spread
 
 
 def _bench(*args: str) -> subprocess.CompletedProcess[str]:

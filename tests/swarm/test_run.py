@@ -128,7 +128,7 @@ def test_relative_error_small_and_decreasing(short_run: Path) -> None:
 def test_distributed_run_equals_the_in_process_oracle(short_run: Path, tmp_path: Path) -> None:
     """The same seed in one process (no transport) gives the very same estimates as the
     multi-process lockstep run: nothing in the distributed runtime depends on scheduling."""
-    from swarm.offline import simulate
+    from swarm.experiments.offline import simulate
     from swarm.scenario import load_scenario
 
     sc = load_scenario(short_run / "scenario.yaml")

@@ -6,8 +6,8 @@ the same dense grid evaluated pointwise (no Kronecker), scikit-learn ``predict``
 4 x 30 x 30 grids, one incremental add, one hyperparameter refit (warm start, as the agent runs it).
 
 ``ap``, ``relative``, ``scalability``, ``rendezvous`` (``all``): the paper-reproduction experiments
-(:mod:`swarm.bench_ap`, :mod:`swarm.bench_runs`), each writing ``table.md``, ``results.json`` and
-PNG plots to ``--out``/<experiment>/ (default ``results/``).
+(:mod:`swarm.experiments.bench_ap`, :mod:`swarm.experiments.bench_runs`), each writing
+``table.md``, ``results.json`` and PNG plots to ``--out``/<experiment>/ (default ``results/``).
 """
 
 from __future__ import annotations
@@ -112,13 +112,13 @@ def _header(exp: str, seeds: list[int], extra: str = "") -> str:
 
 
 def run_experiment(exp: str, trials: int | None, out: Path) -> None:
-    from swarm import bench_report as rep
-    from swarm import bench_runs
+    from swarm.experiments import bench_report as rep
+    from swarm.experiments import bench_runs
 
     seeds = list(range(1, (trials or DEFAULT_TRIALS[exp]) + 1))
     folder = out / exp
     if exp == "ap":
-        from swarm.bench_ap import run as run_ap
+        from swarm.experiments.bench_ap import run as run_ap
         from swarm.scenario import load_scenario
 
         sc = load_scenario(bench_runs.SCENARIOS / "paper_3robots.yaml")

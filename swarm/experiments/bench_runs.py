@@ -30,7 +30,7 @@ from agents.hgp import grid_search, hgp_search
 from swarm.errors import ProcessFailure
 from swarm.scenario import Scenario, load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 MEANS = ("constant", "path_loss")
 # the paper's method, ours with the paper's motion, ours with informative motion

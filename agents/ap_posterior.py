@@ -1,0 +1,339 @@
+"""The AP position as a posterior: a log-distance mean with explicit basis functions and a GP residual.
+
+Model (one AP, one robot's samples ``(x_i, y_i)`` in its own frame)::
+
+    y_i = d0 + eta g_i(c) + f(x_i) + e_i,     g_i(c) = -10 log10 max(|x_i - c|, D_MIN)
+
+with ``f ~ GP(0, k)``, ``e ~ N(0, s_n^2)`` (together: ``y | beta, c ~ N(H beta, K)``), the weights
+``beta = (d0, eta) ~ N(b, B)`` and ``c`` uniform over a box. For a fixed ``c`` the weights are
+linear, so they integrate out in closed form (Rasmussen & Williams, GPML Sec. 2.7, Eq. 2.43)::
+
+    y | c ~ N(H b, K + H B H^T)
+    log p(y | c) = -1/2 (y^T K^-1 y + b^T B^-1 b - r^T A^-1 r)
+                   - 1/2 (log|K| + log|B| + log|A|) - M/2 log 2 pi
+    A = B^-1 + H^T K^-1 H,   r = B^-1 b + H^T K^-1 y          (Woodbury / determinant lemma)
+
+and ``beta | y, c ~ N(A^-1 r, A^-1)``. Everything about ``K`` enters through ``y^T K^-1 y``,
+``1^T K^-1 y``, ``1^T K^-1 1`` (computed once) and, per candidate ``c``, ``g^T K^-1 y``,
+``g^T K^-1 1`` and ``g^T K^-1 g``: one triangular solve for all candidates of a level.
+
+The log posterior of ``c`` is evaluated on HGP's coarse-to-fine grids: level 1 covers the whole
+prior box; each finer level covers the cells whose log posterior is within ``LOG_WINDOW`` of the previous
+level's best (plus one cell), so a second mode is never cut away. The estimate is the
+posterior mean (minimum mean-square error) with its 2x2 covariance, from the finest level.
+
+Model evidence (robustness): the log-distance part competes with a model without it (constant
+mean plus the same GP). When the data cannot tell them apart the reported posterior is their
+mixture, i.e. wide, instead of a confident wrong peak.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import cho_solve, solve_triangular
+from scipy.special import logsumexp
+
+from swarm.errors import EstimationError
+
+Array = NDArray[np.float64]
+LOG_2PI = float(np.log(2.0 * np.pi))
+D_MIN = 0.05  # m: near-field clip of the log-distance model
+# A finer level covers every cell within LOG_WINDOW nats of the best one: a coarse grid samples a
+# sharp posterior between its peaks, so its mass alone would cut true modes away.
+LOG_WINDOW = 12.0
+PRIOR_PATH_LOSS = 0.99  # prior probability of the log-distance model against "no path loss": radio does fade
+JITTER = 1e-9
+
+
+@dataclass(frozen=True)
+class Gaussian2:
+    """A 2-D Gaussian ``N(mean, cov)``."""
+
+    mean: Array
+    cov: Array
+
+    @property
+    def info(self) -> Array:
+        return np.linalg.inv(self.cov)
+
+
+# Channel weights prior: eta ~ N(3, 0.3^2) (indoor exponents are 2-4), d0 broad (dBm at 1 m).
+ETA_PRIOR = (3.0, 0.3)
+D0_PRIOR = (-30.0, 50.0)
+BASE_PRIOR = Gaussian2(np.array([D0_PRIOR[0], ETA_PRIOR[0]]),
+                       np.diag([D0_PRIOR[1] ** 2, ETA_PRIOR[1] ** 2]))
+
+
+@dataclass(frozen=True)
+class PriorBox:
+    """Uniform prior of the AP over a box: ``center +/- half`` along axes rotated by ``heading``."""
+
+    center: Array
+    half: Array
+    heading: float = 0.0
+
+    def _local(self, C: Array) -> Array:
+        c, s = np.cos(self.heading), np.sin(self.heading)
+        d = C - self.center
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+    def log_density(self, C: Array) -> Array:
+        inside = (np.abs(self._local(C)) <= self.half + 1e-12).all(1)
+        return np.where(inside, -np.log(4.0 * self.half[0] * self.half[1]), -np.inf)
+
+    def bounds(self) -> tuple[Array, Array]:
+        """Axis-aligned centre and half-size of the rotated box."""
+        c, s = abs(np.cos(self.heading)), abs(np.sin(self.heading))
+        hx, hy = self.half
+        return self.center.copy(), np.array([c * hx + s * hy, s * hx + c * hy])
+
+    def moments(self) -> Gaussian2:
+        c, s = np.cos(self.heading), np.sin(self.heading)
+        R = np.array([[c, -s], [s, c]])
+        return Gaussian2(self.center.copy(), R @ np.diag(self.half**2 / 3.0) @ R.T)
+
+
+# ----------------------------------------------------------------------------- noise models
+
+
+class Noise(Protocol):
+    """``K`` (the covariance of ``y`` given the mean): solves and quadratic forms."""
+
+    logdet: float
+
+    def solve(self, v: Array) -> Array: ...
+
+    def quad_rows(self, G: Array) -> Array: ...
+
+
+class DenseNoise:
+    """Any SPD ``K`` through its Cholesky factor."""
+
+    def __init__(self, K: Array) -> None:
+        K = np.array(K, dtype=float)
+        K[np.diag_indices(len(K))] += JITTER
+        try:
+            self.L = np.linalg.cholesky(K)
+        except np.linalg.LinAlgError:
+            raise EstimationError("noise covariance: expected positive definite, got a failed Cholesky") from None
+        self.logdet = float(2.0 * np.log(np.diag(self.L)).sum())
+
+    def solve(self, v: Array) -> Array:
+        return cho_solve((self.L, True), v, check_finite=False)
+
+    def quad_rows(self, G: Array) -> Array:
+        """``diag(G K^-1 G^T)`` for candidate rows ``G`` of shape (n, M)."""
+        V = solve_triangular(self.L, G.T, lower=True, check_finite=False)
+        return (V * V).sum(0)
+
+
+class CellNoise:
+    """``K = s_iid^2 I + s_shared^2 Z Z^T``: samples in one cell share a draw (block diagonal)."""
+
+    def __init__(self, cells: NDArray[np.int64], var_iid: float, var_shared: float) -> None:
+        _, self.group, counts = np.unique(cells, return_inverse=True, return_counts=True)
+        self.group = self.group.reshape(-1)
+        self.var_iid = var_iid
+        self.d = var_shared / (var_iid + counts * var_shared)  # Sherman-Morrison per block
+        self.n_groups = len(counts)
+        self.logdet = float(len(self.group) * np.log(var_iid)
+                            + np.log1p(counts * var_shared / var_iid).sum())
+
+    def solve(self, v: Array) -> Array:
+        s = np.bincount(self.group, v, self.n_groups)
+        return (v - self.d[self.group] * s[self.group]) / self.var_iid
+
+    def quad_rows(self, G: Array) -> Array:
+        S = np.zeros((len(G), self.n_groups))
+        np.add.at(S.T, self.group, G.T)
+        return ((G * G).sum(1) - (S * S) @ self.d) / self.var_iid
+
+
+# ----------------------------------------------------------------------------- posterior
+
+
+def log_distance(C: Array, X: Array) -> Array:
+    """``g(c) = -10 log10 max(|x - c|, D_MIN)`` for candidates ``C`` (n, 2) and samples ``X`` (M, 2)."""
+    d2 = (C[:, 0, None] - X[None, :, 0]) ** 2 + (C[:, 1, None] - X[None, :, 1]) ** 2
+    return -5.0 * np.log10(np.maximum(d2, D_MIN * D_MIN))  # 10 log10 d = 5 log10 d^2
+
+
+@dataclass(frozen=True)
+class _Stats:
+    """The data's sufficient statistics under ``K``: ``yky = y^T K^-1 y``, ``oky = 1^T K^-1 y``,
+    ``oko = 1^T K^-1 1``."""
+
+    yky: float
+    oky: float
+    oko: float
+    u: Array  # K^-1 y
+    v: Array  # K^-1 1
+    logdet: float
+    M: int
+
+
+def _stats(noise: Noise, y: Array) -> _Stats:
+    u = noise.solve(y)
+    v = noise.solve(np.ones_like(y))
+    return _Stats(float(y @ u), float(u.sum()), float(v.sum()), u, v, noise.logdet, len(y))
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """Per-candidate quadratic forms ``gky = g^T K^-1 y``, ``gko = g^T K^-1 1``, ``gkg = g^T K^-1 g``."""
+
+    C: Array
+    gky: Array
+    gko: Array
+    gkg: Array
+
+
+def _candidates(C: Array, X: Array, noise: Noise, st: _Stats) -> _Candidates:
+    G = log_distance(C, X)
+    return _Candidates(C, G @ st.u, G @ st.v, noise.quad_rows(G))
+
+
+def _weights_given_c(cand: _Candidates, st: _Stats, prior: Gaussian2) -> tuple[Array, Array, Array]:
+    """``log p(y | c)`` (GPML Eq. 2.43) and the weights' posterior ``N(A^-1 r, A^-1)`` per candidate."""
+    P = np.linalg.inv(prior.cov)
+    Pb = P @ prior.mean
+    a11 = P[0, 0] + st.oko
+    a12 = P[0, 1] + cand.gko
+    a22 = P[1, 1] + cand.gkg
+    r1 = Pb[0] + st.oky
+    r2 = Pb[1] + cand.gky
+    det = a11 * a22 - a12 * a12
+    # A^-1 in closed form (2 x 2), vectorized over candidates
+    i11, i12, i22 = a22 / det, -a12 / det, a11 / det
+    m1 = i11 * r1 + i12 * r2
+    m2 = i12 * r1 + i22 * r2
+    quad = st.yky + prior.mean @ Pb - (r1 * m1 + r2 * m2)
+    logdet_B = float(np.linalg.slogdet(prior.cov)[1])
+    logp = -0.5 * quad - 0.5 * (st.logdet + logdet_B + np.log(det)) - 0.5 * st.M * LOG_2PI
+    mean = np.column_stack([m1, m2])
+    cov = np.stack([np.column_stack([i11, i12]), np.column_stack([i12, i22])], axis=1)
+    return logp, mean, cov
+
+
+def log_evidence_constant(st: _Stats, prior: Gaussian2) -> float:
+    """``log p(y)`` of the model without path loss: ``y = d0 + f + e`` with ``d0`` from ``prior``."""
+    b, B = float(prior.mean[0]), float(prior.cov[0, 0])
+    a = 1.0 / B + st.oko
+    r = b / B + st.oky
+    quad = st.yky + b * b / B - r * r / a
+    return float(-0.5 * quad - 0.5 * (st.logdet + np.log(B) + np.log(a)) - 0.5 * st.M * LOG_2PI)
+
+
+@dataclass(frozen=True)
+class Level:
+    """One grid level: its axes and normalized posterior weights (row = y), for review."""
+
+    xs: Array
+    ys: Array
+    weights: Array
+
+
+@dataclass(frozen=True)
+class ApPosterior:
+    """The AP posterior in the robot's own frame, and what the samples say about the channel."""
+
+    mean: Array
+    cov: Array
+    beta: Gaussian2  # (d0, eta) | y under the prior used
+    own_beta: Gaussian2  # (d0, eta) | y under BASE_PRIOR: this robot's own evidence (gossiped)
+    p_path_loss: float  # posterior probability of the log-distance model
+    log_evidence: float
+    levels: tuple[Level, ...] = field(default=())
+
+    @property
+    def var(self) -> float:
+        """Per-axis variance (m^2), the scalar of Eq. 9."""
+        return float(0.5 * np.trace(self.cov))
+
+
+def _grid(center: Array, half: Array, n: int) -> tuple[Array, Array, Array]:
+    xs = np.linspace(center[0] - half[0], center[0] + half[0], n)
+    ys = np.linspace(center[1] - half[1], center[1] + half[1], n)
+    gx, gy = np.meshgrid(xs, ys)
+    return xs, ys, np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _next_window(C: Array, logw: Array, cell: Array, center: Array, half: Array) -> tuple[Array, Array]:
+    """Bounding box of the cells within LOG_WINDOW of the best, grown by one cell."""
+    keep = C[logw >= logw.max() - LOG_WINDOW]
+    lo = np.maximum(keep.min(0) - cell, center - half)
+    hi = np.minimum(keep.max(0) + cell, center + half)
+    return 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), cell)
+
+
+def _moments(C: Array, w: Array, cell: Array) -> Gaussian2:
+    m = w @ C
+    d = C - m
+    cov = (w[:, None] * d).T @ d + np.diag(cell**2 / 12.0)  # cell quantization
+    return Gaussian2(m, 0.5 * (cov + cov.T))
+
+
+def _mix_beta(w: Array, mean: Array, cov: Array) -> Gaussian2:
+    m = w @ mean
+    d = mean - m
+    c = np.einsum("n,nij->ij", w, cov) + (w[:, None] * d).T @ d
+    return Gaussian2(m, 0.5 * (c + c.T))
+
+
+def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussian2 = BASE_PRIOR,
+                 *, grid: int = 30, levels: int = 4, model_choice: bool = True) -> ApPosterior:
+    """Posterior of the AP position ``c`` from samples ``(X, y)`` with covariance ``noise``.
+
+    ``prior`` is the Gaussian prior of ``(d0, eta)`` (the fused channel prior); the returned
+    ``own_beta`` is computed under :data:`BASE_PRIOR` on the same grids, so it carries only this
+    robot's samples. ``model_choice=False`` trusts the log-distance model unconditionally.
+    """
+    X = np.asarray(X, float).reshape(-1, 2)
+    y = np.asarray(y, float).reshape(-1)
+    if len(y) < 2 or len(X) != len(y):
+        raise EstimationError(f"ap_posterior: expected >= 2 samples with positions, got {len(y)} / {len(X)}")
+    st = _stats(noise, y)
+    center, half = box.bounds()
+    trace: list[Level] = []
+    log_z = -np.inf  # log p(y | path loss), refined level by level
+    outside = 0.0  # evidence of the previous levels' cells outside the current window
+    for k in range(levels):
+        xs, ys, C = _grid(center, half, grid)
+        cell = np.array([xs[1] - xs[0], ys[1] - ys[0]])
+        cand = _candidates(C, X, noise, st)
+        logp, b_mean, b_cov = _weights_given_c(cand, st, prior)
+        logw = logp + box.log_density(C)
+        log_area = float(np.log(cell[0] * cell[1]))
+        log_z = float(np.logaddexp(np.log(max(outside, 1e-300)), logsumexp(logw) + log_area)) \
+            if np.isfinite(logw).any() else -np.inf
+        w = np.exp(logw - logw.max()) if np.isfinite(logw).any() else np.full(len(C), 1.0 / len(C))
+        w /= w.sum()
+        trace.append(Level(xs, ys, w.reshape(len(ys), len(xs))))
+        if k == levels - 1:
+            break
+        new_center, new_half = _next_window(C, logw, cell, center, half)
+        inside = (np.abs(C - new_center) <= new_half + 1e-12).all(1)
+        outside = float(np.exp(log_z) * w[~inside].sum()) if np.isfinite(log_z) else 0.0
+        center, half = new_center, new_half
+    post = _moments(C, w, cell)
+    beta = _mix_beta(w, b_mean, b_cov)
+    logp0, m0, c0 = _weights_given_c(cand, st, BASE_PRIOR)
+    w0 = np.exp(logp0 - logp0.max()) * (logw > -np.inf)
+    own = _mix_beta(w0 / w0.sum(), m0, c0) if w0.sum() > 0 else BASE_PRIOR
+    p1 = 1.0
+    if model_choice:
+        log_z0 = log_evidence_constant(st, prior)
+        l1 = np.log(PRIOR_PATH_LOSS) + log_z
+        l0 = np.log(1.0 - PRIOR_PATH_LOSS) + log_z0
+        p1 = float(np.exp(l1 - np.logaddexp(l1, l0)))
+    if p1 < 1.0:
+        flat = box.moments()
+        m = p1 * post.mean + (1 - p1) * flat.mean
+        d1, d0 = post.mean - m, flat.mean - m
+        cov = p1 * (post.cov + np.outer(d1, d1)) + (1 - p1) * (flat.cov + np.outer(d0, d0))
+        post = Gaussian2(m, 0.5 * (cov + cov.T))
+    return ApPosterior(post.mean, post.cov, beta, own, p1, float(log_z), tuple(trace))

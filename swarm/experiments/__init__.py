@@ -1,0 +1,1 @@
+"""Experiments on top of the runtime: benchmarks, the in-process simulation, replay of recorded data."""
