@@ -34,6 +34,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 from scipy.linalg import cho_solve, solve_triangular
 from scipy.special import logsumexp
 
@@ -132,24 +133,22 @@ class DenseNoise:
 
 
 class CellNoise:
-    """``K = s_iid^2 I + s_shared^2 Z Z^T``: samples in one cell share a draw (block diagonal)."""
+    """``K = s_iid^2 I + s_shared^2 Z Z^T`` with ``Z`` the sample-to-cell indicator: samples in
+    one cell share a draw (block diagonal; Sherman-Morrison per block)."""
 
     def __init__(self, cells: NDArray[np.int64], var_iid: float, var_shared: float) -> None:
-        _, self.group, counts = np.unique(cells, return_inverse=True, return_counts=True)
-        self.group = self.group.reshape(-1)
+        _, group, counts = np.unique(cells, return_inverse=True, return_counts=True)
+        m = len(cells)
+        self.Z = sparse.csr_matrix((np.ones(m), (np.arange(m), group.reshape(-1))), shape=(m, len(counts)))
         self.var_iid = var_iid
-        self.d = var_shared / (var_iid + counts * var_shared)  # Sherman-Morrison per block
-        self.n_groups = len(counts)
-        self.logdet = float(len(self.group) * np.log(var_iid)
-                            + np.log1p(counts * var_shared / var_iid).sum())
+        self.d = var_shared / (var_iid + counts * var_shared)
+        self.logdet = float(m * np.log(var_iid) + np.log1p(counts * var_shared / var_iid).sum())
 
     def solve(self, v: Array) -> Array:
-        s = np.bincount(self.group, v, self.n_groups)
-        return (v - self.d[self.group] * s[self.group]) / self.var_iid
+        return (v - self.Z @ (self.d * (self.Z.T @ v))) / self.var_iid
 
     def quad_rows(self, G: Array) -> Array:
-        S = np.zeros((len(G), self.n_groups))
-        np.add.at(S.T, self.group, G.T)
+        S = np.asarray((self.Z.T @ G.T).T)
         return ((G * G).sum(1) - (S * S) @ self.d) / self.var_iid
 
 
@@ -247,6 +246,7 @@ class ApPosterior:
     own_beta: Gaussian2  # (d0, eta) | y under BASE_PRIOR: this robot's own evidence (gossiped)
     p_path_loss: float  # posterior probability of the log-distance model
     log_evidence: float
+    mode: Array  # the best grid point of the finest level (MAP of the log-distance model)
     levels: tuple[Level, ...] = field(default=())
 
     @property
@@ -336,4 +336,5 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         d1, d0 = post.mean - m, flat.mean - m
         cov = p1 * (post.cov + np.outer(d1, d1)) + (1 - p1) * (flat.cov + np.outer(d0, d0))
         post = Gaussian2(m, 0.5 * (cov + cov.T))
-    return ApPosterior(post.mean, post.cov, beta, own, p1, float(log_z), tuple(trace))
+    return ApPosterior(post.mean, post.cov, beta, own, p1, float(log_z), C[int(np.argmax(logw))].copy(),
+                       tuple(trace))

@@ -23,6 +23,7 @@ from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Ne
 from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
+CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of source seeking before heading for the others
 
 
@@ -125,7 +126,9 @@ class AgentCore:
         """This robot's own evidence about each AP's channel (never the fused prior)."""
         out = {}
         for a, f in self.fixes.items():
-            if f.ready and f.posterior is not None:
+            # a Gaussian summary of the channel is honest only once the AP is roughly located:
+            # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian
+            if f.ready and f.posterior is not None and f.posterior.var < CHANNEL_SHARE_MAX_VAR:
                 own = f.posterior.own_beta
                 info = np.linalg.inv(own.cov)
                 out[a] = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),

@@ -41,13 +41,15 @@ def fit_bayes(kind: KernelName, X: Array, y: Array, start: Hyper, prior: Gaussia
               grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
               max_fit_samples: int | None) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
-    the marginal likelihood with the log-distance basis marginalised at the posterior mean
-    (GPML Eq. 2.43). Pure: safe in a worker thread."""
+    the marginal likelihood with the log-distance basis marginalised at the posterior's mode
+    (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
+    log-distance shape fits nothing and the GP would learn to absorb the path loss).
+    Pure: safe in a worker thread."""
     hyper = start
     rounds = FIRST_FIT_ROUNDS if c_hat is None else 1
     for _ in range(rounds):
         if c_hat is None:
-            c_hat = _posterior(kind, X, y, hyper, prior, box, grid, levels).mean
+            c_hat = _posterior(kind, X, y, hyper, prior, box, grid, levels).mode
         H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c_hat)[None, :], X)[0]])
         hyper = fit_hyperparameters(kind, X, y - H @ prior.mean, hyper, rng, 0, max_fit_samples,
                                     (H, prior.cov), bounds=BAYES_BOUNDS, starts=BAYES_STARTS)
@@ -199,7 +201,7 @@ class RobotEstimator:
             return fit_bayes, (self.cfg.kernel, gp.X.copy(), gp.y.copy(),
                                prev.hyper if prev else gp.hyper,
                                self.channel_prior.get(ap, BASE_PRIOR), self._box(), self.cfg.grid,
-                               len(self.cfg.resolutions), prev.posterior.mean if prev else None,
+                               len(self.cfg.resolutions), prev.posterior.mode if prev else None,
                                self._rng(ap, n), self.cfg.max_fit_samples)
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)

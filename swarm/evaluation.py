@@ -23,7 +23,8 @@ def _read(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _frame(start: tuple[float, float, float], x: float, y: float) -> tuple[float, float]:
+def frame_point(start: tuple[float, float, float], x: float, y: float) -> tuple[float, float]:
+    """World point ``(x, y)`` in the frame of a robot that started at ``start`` (SPEC section 5)."""
     c, s = math.cos(start[2]), math.sin(start[2])
     dx, dy = x - start[0], y - start[1]
     return (c * dx + s * dy, -s * dx + c * dy)
@@ -84,7 +85,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
                 r = est.get((t, i, j))
                 if r is None:
                     continue
-                tx, ty = _frame(start[i], truth[(t, j)][0], truth[(t, j)][1])
+                tx, ty = frame_point(start[i], truth[(t, j)][0], truth[(t, j)][1])
                 dx, dy = float(r["x"]) - tx, float(r["y"]) - ty
                 err = math.hypot(dx, dy)
                 rel_in.append(_inside95(dx, dy, r))
@@ -99,7 +100,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         key = (r["robot"], r["ap"])
         t = int(r["tick"])
         if t >= warm and r["robot"] in start and r["ap"] in ap_pos:
-            tx, ty = _frame(start[r["robot"]], *ap_pos[r["ap"]])
+            tx, ty = frame_point(start[r["robot"]], *ap_pos[r["ap"]])
             ap_in.append(_inside95(float(r["x"]) - tx, float(r["y"]) - ty, r))
         if key not in last_ap or t >= last_ap[key][0]:
             last_ap[key] = (t, float(r["x"]), float(r["y"]))
@@ -109,7 +110,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         for ap, pos in ap_pos.items():
             if (rid, ap) in last_ap and rid in start:
                 _, x, y = last_ap[(rid, ap)]
-                tx, ty = _frame(start[rid], *pos)
+                tx, ty = frame_point(start[rid], *pos)
                 errs_r.append(math.hypot(x - tx, y - ty))
         if errs_r:
             ap_ale[rid] = float(np.mean(errs_r))

@@ -1,0 +1,126 @@
+"""The information limit: a Bayesian estimator that is told the channel and sees the same samples.
+
+For every robot and AP it knows ``rssi_d0``, ``eta``, the shadowing field's law (independent 1 cm
+cells, or the exponential correlation), the multipath std and the quantization, and computes the
+exact posterior mean of the AP from the robot's samples in ``sense.csv`` up to each tick, with the
+robot's own prior box (what an online robot knows of where the AP may be). Eq. 11 on those means
+gives the relative estimates; errors use the same truth and ticks as :mod:`swarm.evaluation`.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.ap_posterior import CellNoise, DenseNoise, Gaussian2, PriorBox, ap_posterior
+from agents.relative import FrameView, locate_neighbor
+from sim_world.radio import CELL
+from swarm.evaluation import frame_point
+from swarm.scenario import Scenario
+
+Array = NDArray[np.float64]
+KNOWN = 1e-10  # variance of the "known" channel weights
+QUANT_VAR = 1.0 / 12.0  # dB^2: rounding to whole dBm
+
+
+@dataclass(frozen=True)
+class Samples:
+    ticks: NDArray[np.int64]
+    odom: Array  # (M, 2) own frame
+    world: Array  # (M, 2) true positions (the channel's cells)
+    rssi: Array
+
+
+def _noise(sc: Scenario, s: Samples, n: int) -> CellNoise | DenseNoise:
+    r = sc.radio
+    iid = r.multipath_std**2 + (QUANT_VAR if r.quantize else 0.0) + 1e-6
+    if r.shadowing_correlation > 0:
+        W = s.world[:n]
+        d = np.sqrt(((W[:, None, :] - W[None, :, :]) ** 2).sum(-1))
+        K = r.shadowing_std**2 * np.exp(-d / r.shadowing_correlation) + iid * np.eye(n)
+        return DenseNoise(K)
+    cells = np.floor(s.world[:n] / CELL).astype(np.int64)
+    key = cells[:, 0] * 10_000_019 + cells[:, 1]
+    return CellNoise(key, iid, r.shadowing_std**2)
+
+
+def load_samples(run: Path, sc: Scenario) -> tuple[dict[tuple[str, str], Samples], dict[tuple[int, str], tuple[float, float, float]]]:
+    truth: dict[tuple[int, str], tuple[float, float, float]] = {}
+    with (run / "truth.csv").open() as f:
+        for r in csv.DictReader(f):
+            truth[(int(r["tick"]), r["robot"])] = (float(r["x"]), float(r["y"]), float(r["theta"]))
+    rows: dict[tuple[str, str], list[tuple[int, float, float, float]]] = {}
+    with (run / "sense.csv").open() as f:
+        for r in csv.DictReader(f):
+            rows.setdefault((r["robot"], r["ap"]), []).append(
+                (int(r["tick"]), float(r["odom_x"]), float(r["odom_y"]), float(r["rssi"])))
+    out = {}
+    for key, rr in rows.items():
+        a = np.array(sorted(rr))
+        ticks = a[:, 0].astype(np.int64)
+        world = np.array([truth[(int(t), key[0])][:2] for t in ticks])
+        out[key] = Samples(ticks, a[:, 1:3], world, a[:, 3])
+    return out, truth
+
+
+def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
+    """Relative RMSE (all ticks >= warmup, last 10 %) and AP error of the oracle, on ticks
+    ``warmup, warmup + every, ...``; the same ticks' RMSE of the run's own ``estimates.csv``."""
+    samples, truth = load_samples(run, sc)
+    robots = sc.robots.ids
+    start = {rid: truth[(0, rid)] for rid in robots}
+    aps = {ap.id: ap for ap in sc.access_points}
+    ticks_done = 1 + max(t for t, _ in truth)
+    warm = sc.metrics.warmup_ticks
+    eval_ticks = list(range(warm, ticks_done, every))
+    final_from = sc.ticks - max(1, math.ceil(0.1 * sc.ticks))
+    fixes: dict[tuple[int, str], dict[str, tuple[Array, Array]]] = {}
+    ap_err: list[float] = []
+    for rid in robots:
+        box = PriorBox(np.zeros(2), np.array([sc.arena.width, sc.arena.height]), -start[rid][2])
+        for ap_id, ap in aps.items():
+            s = samples.get((rid, ap_id))
+            if s is None:
+                continue
+            known = Gaussian2(np.array([ap.rssi_d0, ap.path_loss_exponent]), KNOWN * np.eye(2))
+            true_c = np.array(frame_point(start[rid], *ap.position))
+            for t in eval_ticks:
+                n = int(np.searchsorted(s.ticks, t, side="right"))
+                if n < 2:
+                    continue
+                post = ap_posterior(s.odom[:n], s.rssi[:n], _noise(sc, s, n), box, known,
+                                    grid=sc.agent.hgp.grid, levels=sc.agent.hgp.levels, model_choice=False)
+                fixes.setdefault((t, rid), {})[ap_id] = (post.mean, post.cov)
+                if t == eval_ticks[-1]:
+                    ap_err.append(float(np.linalg.norm(post.mean - true_c)))
+    odom = {(int(t), rid): (float(x), float(y)) for (rid, _), s in samples.items()
+            for t, (x, y) in zip(s.ticks, s.odom, strict=True)}
+    errs, final = [], []
+    for t in eval_ticks:
+        for i in robots:
+            for j in robots:
+                if i == j or (t, i) not in fixes or (t, j) not in fixes or (t, j) not in odom:
+                    continue
+                me = FrameView({a: (tuple(m), c) for a, (m, c) in fixes[(t, i)].items()}, (0.0, 0.0),
+                               start[i][2])
+                peer = FrameView({a: (tuple(m), c) for a, (m, c) in fixes[(t, j)].items()}, odom[(t, j)],
+                                 start[j][2])
+                fix = locate_neighbor(me, peer)
+                if fix is None:
+                    continue
+                tx, ty = frame_point(start[i], *truth[(t, j)][:2])
+                e = math.hypot(fix.position[0] - tx, fix.position[1] - ty)
+                errs.append(e)
+                if t >= final_from:
+                    final.append(e)
+    return {"rel_rmse_m": _rmse(errs), "rel_rmse_final_m": _rmse(final),
+            "ap_ale_mean_m": float(np.mean(ap_err)) if ap_err else float("nan")}
+
+
+def _rmse(e: list[float]) -> float:
+    return float(np.sqrt(np.mean(np.square(e)))) if e else float("nan")
