@@ -49,8 +49,12 @@ def _noise(sc: Scenario, s: Samples, n: int) -> CellNoise | DenseNoise:
     return CellNoise(key, iid, r.shadowing_std**2)
 
 
-def load_samples(run: Path, sc: Scenario) -> tuple[dict[tuple[str, str], Samples], dict[tuple[int, str], tuple[float, float, float]]]:
-    truth: dict[tuple[int, str], tuple[float, float, float]] = {}
+TruthTable = dict[tuple[int, str], tuple[float, float, float]]
+
+
+def load_samples(run: Path, sc: Scenario) -> tuple[dict[tuple[str, str], Samples], TruthTable]:
+    """Every robot's samples per AP in tick order, and ``truth.csv`` by (tick, robot)."""
+    truth: TruthTable = {}
     with (run / "truth.csv").open() as f:
         for r in csv.DictReader(f):
             truth[(int(r["tick"]), r["robot"])] = (float(r["x"]), float(r["y"]), float(r["theta"]))

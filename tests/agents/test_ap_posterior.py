@@ -1,0 +1,160 @@
+"""The AP posterior against direct Gaussian evaluation and brute-force integration; cooperative
+calibration against pooling the raw samples; the 95 % ellipse's coverage on data from the model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from agents.ap_posterior import (
+    BASE_PRIOR,
+    CellNoise,
+    DenseNoise,
+    Gaussian2,
+    PriorBox,
+    _candidates,
+    _stats,
+    _weights_given_c,
+    ap_posterior,
+    log_distance,
+)
+from agents.channel import fused_prior
+from agents.gp import log_marginal_likelihood
+from agents.kernels import kernel, sqdist
+from swarm.evaluation import CHI2_95_2D
+
+D0, ETA = -20.0, 3.0
+
+
+def _path(n: int, rng: np.random.Generator, span: float = 0.5) -> np.ndarray:
+    return rng.uniform(-span, span, (n, 2))
+
+
+def _rssi(X: np.ndarray, c: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
+    return D0 + ETA * log_distance(c[None], X)[0] + rng.normal(0, std, len(X))
+
+
+def test_marginal_likelihood_matches_direct_gaussian() -> None:
+    """GPML Eq. 2.43 through the 2x2 Woodbury form equals N(y; H b, K + H B H^T)."""
+    rng = np.random.default_rng(0)
+    X = _path(12, rng)
+    y = _rssi(X, np.array([1.0, 0.5]), 2.0, rng)
+    K = kernel("rbf", X, X, 3.0, 0.3) + 2.0 * np.eye(len(y))
+    noise = DenseNoise(K)
+    prior = Gaussian2(np.array([-25.0, 2.8]), np.array([[40.0, 1.0], [1.0, 0.2]]))
+    C = np.array([[1.0, 0.5], [-0.7, 1.2], [0.1, -0.9]])
+    st = _stats(noise, y)
+    logp, b_mean, b_cov = _weights_given_c(_candidates(C, X, noise, st), st, prior)
+    for k, c in enumerate(C):
+        H = np.column_stack([np.ones(len(y)), log_distance(c[None], X)[0]])
+        direct = multivariate_normal(H @ prior.mean, K + 1e-9 * np.eye(len(y)) + H @ prior.cov @ H.T).logpdf(y)
+        assert logp[k] == pytest.approx(direct, abs=1e-6)
+        # weights posterior: the Bayesian linear regression formulas
+        Ki = np.linalg.inv(K)
+        A = np.linalg.inv(prior.cov) + H.T @ Ki @ H
+        np.testing.assert_allclose(b_cov[k], np.linalg.inv(A), rtol=1e-6)
+        np.testing.assert_allclose(b_mean[k], np.linalg.solve(A, np.linalg.solve(prior.cov, prior.mean)
+                                                              + H.T @ Ki @ y), rtol=1e-6)
+
+
+def test_posterior_matches_brute_force_integration() -> None:
+    """Mean and covariance of the hierarchical grids equal a fine single grid over the whole box."""
+    rng = np.random.default_rng(3)
+    X = _path(25, rng)
+    truth = np.array([1.1, -0.6])
+    y = _rssi(X, truth, 2.0, rng)
+    noise = DenseNoise(4.0 * np.eye(len(y)))
+    box = PriorBox(np.zeros(2), np.array([2.0, 1.5]))
+    post = ap_posterior(X, y, noise, box, grid=30, levels=4, model_choice=False)
+    xs = np.linspace(-2.0, 2.0, 801)
+    ys = np.linspace(-1.5, 1.5, 601)
+    gx, gy = np.meshgrid(xs, ys)
+    C = np.column_stack([gx.ravel(), gy.ravel()])
+    st = _stats(noise, y)
+    logp, _, _ = _weights_given_c(_candidates(C, X, noise, st), st, BASE_PRIOR)
+    w = np.exp(logp - logp.max())
+    w /= w.sum()
+    mean = w @ C
+    cov = ((C - mean).T * w) @ (C - mean)
+    np.testing.assert_allclose(post.mean, mean, atol=0.01)
+    np.testing.assert_allclose(post.cov, cov, atol=0.02 * np.abs(cov).max() + 1e-4)
+
+
+def test_cell_noise_equals_dense() -> None:
+    rng = np.random.default_rng(1)
+    cells = rng.integers(0, 7, 30)
+    K = 1.5 * np.eye(30) + 2.5 * (cells[:, None] == cells[None, :])
+    dense, cell = DenseNoise(K), CellNoise(cells, 1.5, 2.5)
+    v = rng.normal(size=30)
+    G = rng.normal(size=(4, 30))
+    np.testing.assert_allclose(cell.solve(v), dense.solve(v), rtol=1e-6)
+    np.testing.assert_allclose(cell.quad_rows(G), dense.quad_rows(G), rtol=1e-6)
+    assert cell.logdet == pytest.approx(dense.logdet, abs=1e-6)
+
+
+def test_basis_marginal_likelihood_gradient() -> None:
+    """The LML with a marginalised basis (``extra = H B H^T``): analytic vs finite differences."""
+    rng = np.random.default_rng(2)
+    X = _path(20, rng)
+    H = np.column_stack([np.ones(20), log_distance(np.array([[1.0, 1.0]]), X)[0]])
+    extra = H @ BASE_PRIOR.cov @ H.T
+    r = rng.normal(0, 2, 20)
+    theta = np.log([3.0, 0.2, 1.5])
+    _, g = log_marginal_likelihood("rbf", sqdist(X, X), r, theta, extra=extra)
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = 1e-5
+        fd = (log_marginal_likelihood("rbf", sqdist(X, X), r, theta + e, False, extra)[0]
+              - log_marginal_likelihood("rbf", sqdist(X, X), r, theta - e, False, extra)[0]) / 2e-5
+        assert g[j] == pytest.approx(fd, rel=1e-4, abs=1e-6)
+
+
+def test_fused_calibration_equals_pooling() -> None:
+    """Three robots, one frame, a known AP: base prior x peers' evidence x own samples = all pooled."""
+    rng = np.random.default_rng(4)
+    c = np.array([1.5, 0.4])
+    box = PriorBox(c, np.array([1e-4, 1e-4]))  # the AP is known: the weights are the only unknowns
+    parts = []
+    for _ in range(3):
+        X = _path(40, rng)
+        parts.append((X, _rssi(X, c, 2.0, rng)))
+
+    def post(X: np.ndarray, y: np.ndarray, prior: Gaussian2 = BASE_PRIOR):
+        return ap_posterior(X, y, DenseNoise(4.0 * np.eye(len(y))), box, prior, grid=5, levels=1,
+                            model_choice=False)
+
+    own = [post(X, y).own_beta for X, y in parts]
+    fused = post(*parts[0], fused_prior(own[1:], offset_std=0.0)).beta
+    pooled = post(np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts])).beta
+    np.testing.assert_allclose(fused.mean, pooled.mean, rtol=1e-4)
+    np.testing.assert_allclose(fused.cov, pooled.cov, rtol=1e-3)
+    # a radio offset prior only widens d0
+    wide = fused_prior(own[1:], offset_std=2.0)
+    assert wide.cov[0, 0] > fused_prior(own[1:], offset_std=0.0).cov[0, 0]
+
+
+def test_ellipse_coverage_on_model_data() -> None:
+    """Data drawn from the model itself: the 95 % ellipse holds the AP in about 95 % of trials."""
+    rng = np.random.default_rng(5)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    hits = []
+    for _ in range(120):
+        c = rng.uniform([-3, -2], [3, 2])
+        X = _path(60, rng, span=0.6)
+        y = _rssi(X, c, 2.0, rng)
+        p = ap_posterior(X, y, DenseNoise(4.0 * np.eye(len(y))), box, grid=30, levels=4,
+                         model_choice=False)
+        e = p.mean - c
+        hits.append(e @ np.linalg.solve(p.cov, e) <= CHI2_95_2D)
+    assert 0.88 <= np.mean(hits) <= 0.995
+
+
+def test_wide_posterior_when_data_cannot_pin_the_source() -> None:
+    """Pure noise (no path loss): the posterior stays about as wide as the prior box."""
+    rng = np.random.default_rng(6)
+    X = _path(80, rng)
+    y = -50.0 + rng.normal(0, 2.0, 80)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    p = ap_posterior(X, y, DenseNoise(4.0 * np.eye(80)), box)
+    assert p.var > 0.3 * box.moments().cov.trace() / 2
