@@ -24,7 +24,8 @@ from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
-RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of source seeking before heading for the others
+RENDEZVOUS_EXPLORE_SAMPLES = 150
+PSD_ROUND_TRIES = 50  # about 5 s of source seeking before heading for the others
 
 
 @dataclass
@@ -240,9 +241,18 @@ def _sig(v: float) -> float:
 
 
 def _psd_round(c: tuple[float, float, float]) -> tuple[float, float, float]:
-    """4 significant digits; the off-diagonal shrunk by 0.1 % so rounding keeps it PSD."""
-    xx, xy, yy = c
-    return _sig(xx), _sig(xy * (1.0 - 1e-3)), _sig(yy)
+    """4 significant digits, the off-diagonal shrunk until the rounded matrix is still PSD
+    (a receiver rejects anything else)."""
+    xx, yy = _sig(c[0]), _sig(c[2])
+    xy = c[1]
+    for _ in range(PSD_ROUND_TRIES):
+        xy = _sig(xy * (1.0 - 1e-3))
+        if xx * yy - xy * xy > 0:
+            break
+        xy *= 0.99
+    else:
+        xy = 0.0
+    return xx, xy, yy
 
 
 def _cov2(e: ApEstimate) -> np.ndarray:

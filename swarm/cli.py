@@ -58,9 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("--recording-id")
     lg.add_argument("--rrd-name", default="recording.rrd")
     b = sub.add_parser("bench", help="benchmarks and paper reproduction")
-    b.add_argument("experiment", choices=["core", "ap", "relative", "scalability", "rendezvous", "all"])
+    b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "all"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--trials", type=int)
+    b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")
+    b.add_argument("--scenarios", default="paper_3robots,realistic,three_aps",
+                   help="accuracy: comma-separated scenario names from scenarios/")
     b.add_argument("--out", type=Path, default=Path("results"))
     rp = sub.add_parser("replay", help="run the estimator offline over recorded RSSI trajectories")
     rp.add_argument("files", nargs="+", type=Path)

@@ -22,7 +22,7 @@ from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import Estimate, Sense, Truth
 from swarm.proc import Liveliness, install_stop_handlers, write_stats
-from swarm.recording import color, log_static_world, open_recording, to_world
+from swarm.recording import color, ellipse95, log_static_world, open_recording, to_world
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, open_session
@@ -95,6 +95,10 @@ class Recorder:
                 w = to_world(start, (e.x, e.y))
                 self.rec.log(f"world/robots/{m.robot}/ap_estimate/{ap}",
                              rr.Points2D([w], radii=[0.025], colors=[color(int(m.robot[1:]))]))
+                cov = (np.array([[e.cov[0], e.cov[1]], [e.cov[1], e.cov[2]]]) if e.cov is not None
+                       else e.var * np.eye(2))
+                self.rec.log(f"world/robots/{m.robot}/ap_estimate/{ap}/ellipse",
+                             rr.LineStrips2D([ellipse95(start, (e.x, e.y), cov)], colors=[color(int(m.robot[1:]))]))
                 if ap in self.ap_world:
                     err = math.dist(w, self.ap_world[ap])
                     self.rec.log(f"metrics/ap_error/{m.robot}/{ap}", rr.Scalars(err))
@@ -103,6 +107,9 @@ class Recorder:
                 w = to_world(start, (n.x, n.y))
                 self.rec.log(f"world/robots/{m.robot}/sees/{tgt}",
                              rr.Points2D([w], radii=[0.02], colors=[color(int(tgt[1:]))]))
+                self.rec.log(f"world/robots/{m.robot}/sees/{tgt}/ellipse",
+                             rr.LineStrips2D([ellipse95(start, (n.x, n.y), np.array(n.cov))],
+                                             colors=[color(int(tgt[1:]))]))
                 if truth is not None and tgt in truth.robots:
                     t = truth.robots[tgt]
                     self.rec.log(f"metrics/rel_error/{m.robot}-{tgt}",

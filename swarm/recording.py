@@ -1,8 +1,9 @@
 """What the run's rerun recording shows, as functions of plain values (no zenoh here).
 
 Entities: ``world/arena``, ``world/ap/<id>`` (truth), ``world/robots/<r>/{pose,path}`` (truth),
-``world/robots/<r>/ap_estimate`` and ``world/robots/<obs>/sees/<tgt>`` (estimates drawn in the
-world frame through the observer's true start pose, for review only), ``metrics/rel_error/<o>-<t>``,
+``world/robots/<r>/ap_estimate/<ap>`` and ``world/robots/<obs>/sees/<tgt>`` (estimates drawn in the
+world frame through the observer's true start pose, for review only, each with its 95 % ellipse
+under ``.../ellipse``), ``metrics/rel_error/<o>-<t>``,
 ``metrics/ap_error/<r>``, ``timing/{hgp_ms,cycle_ms}/<r>``, ``events``. Agents add
 ``agents/<r>/map`` (GP posterior mean image) and ``agents/<r>/hgp`` (level windows) in their own
 frame to their own part file, merged into ``recording.rrd`` at the end of a run.
@@ -57,6 +58,21 @@ def log_static_world(rec: rr.RecordingStream, arena: tuple[tuple[float, float], 
     for name, (x, y) in aps.items():
         rec.log(f"world/ap/{name}", rr.Points2D([(x, y)], radii=[0.04], colors=[(255, 215, 0)],
                                                 labels=[name]), static=True)
+
+
+ELLIPSE_POINTS = 48
+
+
+def ellipse95(start: np.ndarray, p: tuple[float, float], cov: np.ndarray) -> list[tuple[float, float]]:
+    """The 95 % ellipse of an estimate ``p`` with covariance ``cov`` (both in the robot's own
+    frame), as a closed polyline in the world frame."""
+    from swarm.evaluation import CHI2_95_2D
+
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    axes = vecs * np.sqrt(np.maximum(vals, 0.0) * CHI2_95_2D)
+    t = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
+    pts = np.asarray(p) + (axes @ np.vstack([np.cos(t), np.sin(t)])).T
+    return [to_world(start, (float(a), float(b))) for a, b in pts]
 
 
 def to_world(start: np.ndarray, p: tuple[float, float]) -> tuple[float, float]:

@@ -93,7 +93,7 @@ class Sensors(_Frozen):
 
 class GPConfig(_Frozen):
     kernel: Literal["rbf", "matern52"] = "rbf"
-    mean: Literal["bayes", "path_loss", "constant"] = "path_loss"
+    mean: Literal["bayes", "path_loss", "constant"] = "bayes"
     max_samples: Annotated[int, Field(ge=5, le=5000)] = 300
     retrain_every: Annotated[int, Field(ge=1)] = 10
 

@@ -111,7 +111,8 @@ def _header(exp: str, seeds: list[int], extra: str = "") -> str:
             f"Errors are Euclidean (the paper's code reports per-coordinate RMS = Euclidean / sqrt 2).{extra}")
 
 
-def run_experiment(exp: str, trials: int | None, out: Path) -> None:
+def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = None,
+                   scenarios: str = "paper_3robots") -> None:
     from swarm.experiments import bench_report as rep
     from swarm.experiments import bench_runs
 
@@ -125,11 +126,24 @@ def run_experiment(exp: str, trials: int | None, out: Path) -> None:
         res = run_ap(sc, seeds)
         rep.report_ap(res, folder, _header(exp, seeds, " One record per (seed, robot): 3 robots x 300 ticks of "
                                             "random walk each; times measured side by side in one process."))
-    elif exp == "relative":
-        rep.report_relative(bench_runs.relative(folder, seeds), folder,
-                            _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/paper_noise_<N>db.yaml` "
-                                    "(3 robots, 300 ticks, lockstep) with `--set seed=S` and the variant's "
-                                    "`agent.gp.mean` and `agent.behavior`."))
+    elif exp in ("relative", "accuracy"):
+        names = ([f"paper_noise_{n}db" for n in bench_runs.NOISE_DB] if exp == "relative"
+                 else [n.strip() for n in scenarios.split(",") if n.strip()])
+        for n in names:
+            if not (bench_runs.SCENARIOS / f"{n}.yaml").exists():
+                from swarm.errors import InputError
+
+                raise InputError(f"--scenarios: expected names of scenarios/*.yaml, got {n!r}")
+        if ticks is not None and ticks < 2:
+            from swarm.errors import InputError
+
+            raise InputError(f"--ticks: expected an integer >= 2, got {ticks}")
+        tag = f"{exp}-{ticks}" if ticks else exp
+        res = bench_runs.accuracy(out / tag / "", seeds, names, ticks)
+        rep.report_accuracy(res, out / tag, _header(exp, seeds, (
+            " Each trial is one in-process lockstep run (`swarm.experiments.offline`, the same estimates "
+            "as `swarm run`, tested) with `--set seed=S ticks=T agent.gp.mean=M`; the oracle is told the "
+            "channel and computes the exact AP posterior mean from the same `sense.csv`.")))
     elif exp == "scalability":
         rep.report_scalability(bench_runs.scalability(folder, seeds), folder,
                                _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/scale_*.yaml`; "
@@ -154,5 +168,6 @@ def main(args: argparse.Namespace) -> int:
         return 0
     exps = ["ap", "relative", "scalability", "rendezvous"] if args.experiment == "all" else [args.experiment]
     for exp in exps:
-        run_experiment(exp, args.trials, args.out)
+        run_experiment(exp, args.trials, args.out, getattr(args, "ticks", None),
+                       getattr(args, "scenarios", "paper_3robots"))
     return 0

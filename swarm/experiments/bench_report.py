@@ -115,6 +115,28 @@ def report_relative(res: dict[str, dict[str, Records]], out: Path, header: str) 
     _save(plt, fig, out / "rmse_vs_noise.png")
 
 
+def report_accuracy(res: dict[str, dict[str, Records]], out: Path, header: str) -> None:
+    """Ours / the paper's method / the previous default / the oracle, side by side per scenario."""
+    rows = []
+    for name, by in res.items():
+        orc = by.get("oracle", [])
+        for label, recs in by.items():
+            ratio = [a / b for a, b in zip(col(recs, "rmse_m"), col(orc, "rmse_m"), strict=False)] if orc else []
+            ratio_f = ([a / b for a, b in zip(col(recs, "rmse_final_m"), col(orc, "rmse_final_m"), strict=False)]
+                       if orc else [])
+            rows.append([name, label, ms(col(recs, "rmse_m")), ms(col(recs, "rmse_final_m")), ms(col(recs, "ale_m")),
+                         f"{np.mean(col(recs, 'rmse_m')) / np.mean(col(orc, 'rmse_m')):.2f}" if orc else "n/a",
+                         f"{np.mean(col(recs, 'rmse_final_m')) / np.mean(col(orc, 'rmse_final_m')):.2f}"
+                         if orc else "n/a",
+                         med(ratio), med(ratio_f),
+                         ms([r.get("ap_cov95", math.nan) for r in recs], 3),
+                         ms([r.get("rel_cov95", math.nan) for r in recs], 3), str(len(recs))])
+    t = table(["scenario", "variant", "rel. RMSE [m]", "last 10% RMSE [m]", "AP error [m]", "x oracle (all)",
+               "x oracle (last 10%)", "median x oracle", "median x oracle last 10%", "AP 95% coverage",
+               "rel. 95% coverage", "trials"], rows)
+    write(out, "Accuracy against the information limit", f"{header}\n\n{t}", res)
+
+
 # ------------------------------------------------------------------ experiment 3
 def report_scalability(res: dict[str, dict[str, Records]], out: Path, header: str) -> None:
     rows = []

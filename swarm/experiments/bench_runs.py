@@ -64,6 +64,81 @@ def run_trial(scenario: Path, out: Path, sets: list[str]) -> dict[str, Any]:
     return json.loads(done.read_text())
 
 
+# ------------------------------------------------------------------ accuracy against the limit
+# the new model, the paper's method, the previous default; the oracle is computed on the first
+# variant's run folder (random-walk paths do not depend on the estimates: same samples for all)
+ACCURACY_VARIANTS = {
+    "ours (bayes)": ["agent.gp.mean=bayes"],
+    "paper (constant)": ["agent.gp.mean=constant"],
+    "path_loss": ["agent.gp.mean=path_loss"],
+}
+ORACLE_EVALS = 300  # oracle posteriors per robot and AP (every tick up to 300 ticks)
+
+
+def _child(args: list[str]) -> None:
+    res = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise ProcessFailure(" ".join(args[:3]), f"exit {res.returncode}", (res.stderr or res.stdout)[-2000:])
+
+
+def offline_trial(scenario: Path, out: Path, sets: list[str], oracle_every: int | None = None) -> dict[str, Any]:
+    """One in-process lockstep run (exactly ``swarm run``'s estimates, tested) in a child process;
+    with ``oracle_every`` also the oracle on its samples. Reuses a finished folder."""
+    ok = out / "bench.ok"
+    if not ok.exists():
+        _child(["swarm.experiments.offline", str(scenario), str(out), *sets])
+        if oracle_every is not None:
+            _child(["swarm.experiments.oracle", str(out), str(oracle_every)])
+        ok.write_text("exit 0\n")
+    rec = _accuracy_record(json.loads((out / "summary.json").read_text()))
+    if (out / "oracle.json").exists():
+        o = json.loads((out / "oracle.json").read_text())
+        rec |= {"oracle_" + k: v for k, v in o.items()}
+    return rec
+
+
+def _accuracy_record(s: dict[str, Any]) -> dict[str, float]:
+    return {"rmse_m": s["rel_rmse_m"], "rmse_final_m": s["rel_rmse_final_m"], "ale_m": s["ap_ale_mean_m"],
+            "ap_cov95": s["ap_coverage95"], "rel_cov95": s["rel_coverage95"], "wall_s": s["wall_s"],
+            "gossip_b": s.get("gossip_bytes_mean", float("nan"))}
+
+
+def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | None,
+             jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
+    """``{scenario: {variant: [record per seed]}}`` plus ``"oracle"``, trials two at a time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    tasks = []
+    for name in scenarios:
+        sc = load_scenario(SCENARIOS / f"{name}.yaml")
+        n_ticks = ticks or sc.ticks
+        every = max(1, math.ceil(n_ticks / ORACLE_EVALS))
+        for i, (label, sets) in enumerate(ACCURACY_VARIANTS.items()):
+            for seed in seeds:
+                tag = f"{name}-t{n_ticks}-{label.split()[0]}-s{seed}"
+                args = [f"seed={seed}", f"ticks={n_ticks}", *sets]
+                tasks.append((name, label, tag, args, every if i == 0 else None))
+    t0 = time.monotonic()
+
+    def run(task: tuple[str, str, str, list[str], int | None]) -> dict[str, float]:
+        name, _, tag, args, every = task
+        rec = offline_trial(SCENARIOS / f"{name}.yaml", out / "runs" / tag, args, every)
+        _progress(tag, t0)
+        return rec
+
+    with ThreadPoolExecutor(jobs) as ex:
+        recs = list(ex.map(run, tasks))
+    res: dict[str, dict[str, list[dict[str, float]]]] = {}
+    for (name, label, *_), rec in zip(tasks, recs, strict=True):
+        by = res.setdefault(name, {})
+        by.setdefault(label, []).append(rec)
+        if "oracle_rel_rmse_m" in rec:
+            by.setdefault("oracle", []).append({"rmse_m": rec["oracle_rel_rmse_m"],
+                                                "rmse_final_m": rec["oracle_rel_rmse_final_m"],
+                                                "ale_m": rec["oracle_ap_ale_mean_m"]})
+    return res
+
+
 def _truth(run: Path) -> dict[int, dict[str, tuple[float, float]]]:
     out: dict[int, dict[str, tuple[float, float]]] = {}
     with (run / "truth.csv").open() as f:

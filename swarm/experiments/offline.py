@@ -94,3 +94,38 @@ def simulate(sc: Scenario, out: Path | None = None, clock: ClockFactory | None =
         if files:
             files.close()
     return OfflineRun(truths, estimates, commands, gossip_bytes, book.rejected)
+
+
+def run_folder(sc: Scenario, out: Path) -> dict[str, object]:
+    """One in-process lockstep run into ``out``: the SPEC CSV files, ``scenario.yaml`` and
+    ``summary.json`` (the accuracy keys of :func:`swarm.evaluation.evaluate`)."""
+    import json
+
+    from swarm.evaluation import evaluate
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.yaml").write_text(sc.to_yaml())
+    t0 = time.perf_counter()
+    run = simulate(sc, out)
+    summary = evaluate(out, sc) | {"wall_s": time.perf_counter() - t0,
+                                   "gossip_bytes_mean": sum(run.gossip_bytes) / max(1, len(run.gossip_bytes))}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main() -> int:
+    """``python -m swarm.experiments.offline SCENARIO OUT [KEY=VALUE ...]`` (used by the benches)."""
+    import sys
+
+    from threadpoolctl import threadpool_limits
+
+    from swarm.scenario import load_scenario
+
+    scenario, out, *sets = sys.argv[1:]
+    with threadpool_limits(1):  # one BLAS thread: the benches run two trials side by side
+        run_folder(load_scenario(scenario, sets), Path(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -128,3 +128,24 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
 
 def _rmse(e: list[float]) -> float:
     return float(np.sqrt(np.mean(np.square(e)))) if e else float("nan")
+
+
+def main() -> int:
+    """``python -m swarm.experiments.oracle RUN_DIR [EVERY]``: writes ``RUN_DIR/oracle.json``."""
+    import json
+    import sys
+
+    from threadpoolctl import threadpool_limits
+
+    from swarm.scenario import load_scenario
+
+    run = Path(sys.argv[1])
+    every = int(sys.argv[2]) if len(sys.argv) > 2 else 1
+    with threadpool_limits(1):
+        res = oracle_run(run, load_scenario(run / "scenario.yaml"), every)
+    (run / "oracle.json").write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

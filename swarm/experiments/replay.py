@@ -58,7 +58,7 @@ def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 
 def replay(files: list[Path], sc: Scenario, every: bool = False) -> tuple[dict[str, dict], list[str]]:
-    cfg = EstimatorConfig.from_scenario(sc.agent)
+    cfg = EstimatorConfig.from_scenario(sc.agent, sc.arena)  # the AP's prior box: the arena's size
     results: dict[str, dict] = {}
     warnings: list[str] = []
     for i, f in enumerate(files):
@@ -72,7 +72,10 @@ def replay(files: list[Path], sc: Scenario, every: bool = False) -> tuple[dict[s
                 fix = est.locate(p)["ap"]
                 trace.append([fix.x, fix.y, fix.var])
         fix = est.locate(X[-1])["ap"]
-        results[f.stem] = {"ap": [fix.x, fix.y], "var": fix.var, "samples": len(X), "last": X[-1].tolist()}
+        results[f.stem] = {"ap": [fix.x, fix.y], "var": fix.var, "cov": fix.cov2.tolist(),
+                           "samples": len(X), "last": X[-1].tolist()}
+        if fix.posterior is not None:
+            results[f.stem]["p_path_loss"] = fix.posterior.p_path_loss
         if every:
             results[f.stem]["trace"] = trace
     return results, warnings

@@ -9,6 +9,7 @@ import pytest
 from swarm.errors import MessageError
 from swarm.messages import (
     ApEstimate,
+    ChannelSummary,
     Cmd,
     Estimate,
     Gossip,
@@ -82,8 +83,17 @@ def test_estimate_cannot_name_itself() -> None:
         decode(json.dumps(bad), Estimate)
 
 
-def test_gossip_payload_under_200_bytes() -> None:
+def test_gossip_payload_under_300_bytes() -> None:
+    """One AP with covariance and the channel summary, at the precision AgentCore rounds to."""
     g = Gossip(v=1, robot="r12", seq=123456, tick=123456,
-          ap={"ap0": ApEstimate(x=-1.2345, y=0.9876, var=0.001234)},
-          pose=Pose(x=-1.2345, y=0.5432, theta=-3.14159), frame_heading=-2.71828)
-    assert len(encode(g)) <= 200
+               ap={"ap0": ApEstimate(x=-1.2345, y=0.9876, var=0.001234, cov=(0.001234, -0.0001234, 0.001234))},
+               pose=Pose(x=-1.2345, y=0.5432, theta=-3.14159), frame_heading=-2.71828,
+               channel={"ap0": ChannelSummary(d0=-21.123, eta=3.0123, info=(0.01234, -0.3321, 12.34))})
+    assert len(encode(g)) <= 300
+
+
+def test_covariance_must_be_psd() -> None:
+    with pytest.raises(MessageError, match="positive semi-definite"):
+        decode(json.dumps({"x": 0, "y": 0, "var": 1.0, "cov": [1.0, 2.0, 1.0]}), ApEstimate)
+    with pytest.raises(MessageError, match="positive"):
+        decode(json.dumps({"d0": -20.0, "eta": 3.0, "info": [0.0, 0.0, 1.0]}), ChannelSummary)
