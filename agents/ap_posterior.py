@@ -35,7 +35,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
-from scipy.linalg import cho_solve, solve_triangular
+from scipy.linalg import cho_solve
 from scipy.special import logsumexp
 
 from swarm.errors import EstimationError
@@ -122,14 +122,17 @@ class DenseNoise:
         except np.linalg.LinAlgError:
             raise EstimationError("noise covariance: expected positive definite, got a failed Cholesky") from None
         self.logdet = float(2.0 * np.log(np.diag(self.L)).sum())
+        self._Kinv: Array | None = None
 
     def solve(self, v: Array) -> Array:
         return cho_solve((self.L, True), v, check_finite=False)
 
     def quad_rows(self, G: Array) -> Array:
-        """``diag(G K^-1 G^T)`` for candidate rows ``G`` of shape (n, M)."""
-        V = solve_triangular(self.L, G.T, lower=True, check_finite=False)
-        return (V * V).sum(0)
+        """``diag(G K^-1 G^T)`` for candidate rows ``G`` of shape (n, M): one GEMM with ``K^-1``
+        (formed once per posterior, reused by every level)."""
+        if self._Kinv is None:
+            self._Kinv = cho_solve((self.L, True), np.eye(len(self.L)), check_finite=False)
+        return np.einsum("ij,ij->i", G @ self._Kinv, G)
 
 
 class CellNoise:
@@ -157,8 +160,14 @@ class CellNoise:
 
 def log_distance(C: Array, X: Array) -> Array:
     """``g(c) = -10 log10 max(|x - c|, D_MIN)`` for candidates ``C`` (n, 2) and samples ``X`` (M, 2)."""
-    d2 = (C[:, 0, None] - X[None, :, 0]) ** 2 + (C[:, 1, None] - X[None, :, 1]) ** 2
-    return -5.0 * np.log10(np.maximum(d2, D_MIN * D_MIN))  # 10 log10 d = 5 log10 d^2
+    dx = C[:, 0, None] - X[None, :, 0]
+    d2 = dx * dx
+    dy = C[:, 1, None] - X[None, :, 1]
+    d2 += dy * dy
+    np.maximum(d2, D_MIN * D_MIN, out=d2)
+    np.log(d2, out=d2)
+    d2 *= -5.0 / np.log(10.0)  # 10 log10 d = 5 log10 d^2
+    return d2
 
 
 @dataclass(frozen=True)

@@ -44,8 +44,10 @@ def _widen_d0(lam: Array, eta: Array, var: float) -> tuple[Array, Array]:
 
 
 def fused_prior(peers: Iterable[Gaussian2], base: Gaussian2 = BASE_PRIOR,
-                offset_std: float = OFFSET_STD) -> Gaussian2:
-    """This robot's prior of its ``(d0, eta)``: base prior times every peer's widened evidence."""
+                offset_std: float | None = None) -> Gaussian2:
+    """This robot's prior of its ``(d0, eta)``: base prior times every peer's widened evidence
+    (``offset_std``: the radios' d0 offset std, default :data:`OFFSET_STD`)."""
+    offset_std = OFFSET_STD if offset_std is None else offset_std
     info = np.linalg.inv(base.cov)
     vec = info @ base.mean
     for own in peers:

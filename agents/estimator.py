@@ -39,20 +39,20 @@ class BayesFit:
 
 def fit_bayes(kind: KernelName, X: Array, y: Array, start: Hyper, prior: Gaussian2, box: PriorBox,
               grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
-              max_fit_samples: int | None) -> BayesFit:
+              max_fit_samples: int | None, refit_hyper: bool = True) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
     log-distance shape fits nothing and the GP would learn to absorb the path loss).
     Pure: safe in a worker thread."""
     hyper = start
-    rounds = FIRST_FIT_ROUNDS if c_hat is None else 1
+    rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
     for _ in range(rounds):
         if c_hat is None:
             c_hat = _posterior(kind, X, y, hyper, prior, box, grid, levels).mode
         H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c_hat)[None, :], X)[0]])
         hyper = fit_hyperparameters(kind, X, y - H @ prior.mean, hyper, rng, 0, max_fit_samples,
-                                    (H, prior.cov), bounds=BAYES_BOUNDS, starts=BAYES_STARTS)
+                                    (H, prior.cov), bounds=BAYES_BOUNDS, starts=BAYES_STARTS, screen=True)
         c_hat = None
     return BayesFit(hyper, _posterior(kind, X, y, hyper, prior, box, grid, levels))
 
@@ -77,6 +77,9 @@ class EstimatorConfig:
     apply_lag: int = 5  # samples between starting a background refit and applying it
     max_fit_samples: int = 120  # subset for the periodic hyperparameter refits
     box_half: tuple[float, float] = (3.2, 2.0)  # prior of the AP: within the arena's size of the start
+    # bayes: the AP posterior is updated every ``posterior_every`` samples (applied
+    # ``posterior_every - 1`` later), the kernel hyperparameters every ``retrain_every``
+    posterior_every: int = 5
 
     @staticmethod
     def from_scenario(agent: object, arena: object | None = None) -> EstimatorConfig:
@@ -202,7 +205,8 @@ class RobotEstimator:
                                prev.hyper if prev else gp.hyper,
                                self.channel_prior.get(ap, BASE_PRIOR), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
-                               self._rng(ap, n), self.cfg.max_fit_samples)
+                               self._rng(ap, n), self.cfg.max_fit_samples,
+                               (n - self.cfg.warmup_samples) % self.cfg.retrain_every == 0)
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 
@@ -215,13 +219,15 @@ class RobotEstimator:
 
     def _schedule(self) -> None:
         n = self.samples
+        every = min(self.cfg.posterior_every, self.cfg.retrain_every) if self.is_bayes else self.cfg.retrain_every
+        lag = min(self.cfg.apply_lag, every - 1) if self.is_bayes else self.cfg.apply_lag
         for ap in self.gps:
             job = self._jobs.get(ap)
-            due = n >= job.start_n + self.cfg.apply_lag if job is not None else False
+            due = n >= job.start_n + lag if job is not None else False
             if job is not None and (due if self.deterministic else job.future.done()):
                 self._apply(ap, job.future.result())  # waits if the worker is late: deterministic
                 del self._jobs[ap]
-        if n < self.cfg.warmup_samples or (n - self.cfg.warmup_samples) % self.cfg.retrain_every:
+        if n < self.cfg.warmup_samples or (n - self.cfg.warmup_samples) % every:
             return
         for ap, gp in self.gps.items():
             if ap in self._jobs or gp.n < 2:

@@ -96,6 +96,7 @@ def fit_hyperparameters(
     kind: KernelName, X: Array, r: Array, start: Hyper, rng: np.random.Generator,
     restarts: int = 1, max_fit_samples: int | None = None, basis: tuple[Array, Array] | None = None,
     bounds: tuple[tuple[float, float], ...] = BOUNDS, starts: tuple[Hyper, ...] = (),
+    screen: bool = False,
 ) -> Hyper:
     """Maximize the LML with L-BFGS-B in log space from ``start`` plus random restarts.
 
@@ -103,7 +104,8 @@ def fit_hyperparameters(
     path order): three hyperparameters need far fewer samples than the map, and the cost is cubic.
     ``basis = (H, B)`` marginalises explicit basis functions ``H`` (M x p) with weight covariance
     ``B``: ``r`` must then be the residual of their prior mean. ``starts`` are further fixed
-    starting points.
+    starting points; ``screen`` optimizes only from the start with the best LML (one L-BFGS run
+    instead of one per start).
     """
     if len(X) < 2:
         raise EstimationError(f"hyperparameter fit: expected >= 2 samples, got {len(X)}")
@@ -127,6 +129,8 @@ def fit_hyperparameters(
         lml, g = log_marginal_likelihood(kind, r2, r, theta, extra=extra)
         return -lml, -g
 
+    if screen and len(thetas) > 1:
+        thetas = [max(thetas, key=lambda t: log_marginal_likelihood(kind, r2, r, t, False, extra)[0])]
     best_theta, best_val = thetas[0], np.inf
     for t0 in thetas:
         res = minimize(objective, t0, jac=True, method="L-BFGS-B", bounds=list(zip(lb, ub, strict=True)),
