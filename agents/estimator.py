@@ -19,6 +19,7 @@ from agents.ap_posterior import BASE_PRIOR, ApPosterior, DenseNoise, Gaussian2, 
 from agents.gp import GaussianProcess, Hyper, fit_hyperparameters, fit_model
 from agents.hgp import SourceEstimate, hgp_search
 from agents.kernels import KernelName, kernel
+from agents.samples import SampleSet
 
 Array = NDArray[np.float64]
 EstimatorMean = Literal["bayes", "path_loss", "constant"]
@@ -37,30 +38,33 @@ class BayesFit:
     posterior: ApPosterior
 
 
-def fit_bayes(kind: KernelName, X: Array, y: Array, start: Hyper, prior: Gaussian2, box: PriorBox,
-              grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
+def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prior: Gaussian2,
+              box: PriorBox, grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
               max_fit_samples: int | None, refit_hyper: bool = True) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
     log-distance shape fits nothing and the GP would learn to absorb the path loss).
+    ``w`` are the samples' weights (:class:`agents.samples.SampleSet`: a merged sample's noise
+    variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior).
     Pure: safe in a worker thread."""
     hyper = start
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
     for _ in range(rounds):
         if c_hat is None:
-            c_hat = _posterior(kind, X, y, hyper, prior, box, grid, levels).mode
+            c_hat = _posterior(kind, X, y, w, hyper, prior, box, grid, levels).mode
         H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c_hat)[None, :], X)[0]])
         hyper = fit_hyperparameters(kind, X, y - H @ prior.mean, hyper, rng, 0, max_fit_samples,
-                                    (H, prior.cov), bounds=BAYES_BOUNDS, starts=BAYES_STARTS, screen=True)
+                                    (H, prior.cov), 1.0 / w, bounds=BAYES_BOUNDS, starts=BAYES_STARTS,
+                                    screen=True)
         c_hat = None
-    return BayesFit(hyper, _posterior(kind, X, y, hyper, prior, box, grid, levels))
+    return BayesFit(hyper, _posterior(kind, X, y, w, hyper, prior, box, grid, levels))
 
 
-def _posterior(kind: KernelName, X: Array, y: Array, hyper: Hyper, prior: Gaussian2, box: PriorBox,
-               grid: int, levels: int) -> ApPosterior:
+def _posterior(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+               box: PriorBox, grid: int, levels: int) -> ApPosterior:
     K = kernel(kind, X, X, hyper.signal_var, hyper.length)
-    K[np.diag_indices(len(y))] += hyper.noise_var
+    K[np.diag_indices(len(y))] += hyper.noise_var / w
     return ap_posterior(X, y, DenseNoise(K), box, prior, grid=grid, levels=levels)
 
 
@@ -144,6 +148,7 @@ class RobotEstimator:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="refit") if background else None
         self._jobs: dict[str, _Job] = {}
         self.bayes: dict[str, BayesFit] = {}
+        self.sample_sets = {a: SampleSet(cfg.max_samples) for a in ap_ids} if cfg.mean == "bayes" else {}
         # set by the caller before :meth:`add`: the fused channel prior per AP and the heading of
         # the own frame in the common reference (orients the AP's prior box)
         self.channel_prior: dict[str, Gaussian2] = {}
@@ -169,8 +174,8 @@ class RobotEstimator:
         self.samples += 1
         if self.is_bayes:
             for ap, value in rssi.items():
-                if ap in self.gps:
-                    self.gps[ap].append(pos, value)
+                if ap in self.sample_sets:
+                    self.sample_sets[ap].add(pos, value)
             self._schedule()
             return
         if not self.ready:
@@ -194,6 +199,10 @@ class RobotEstimator:
         self._pending.clear()
         self.refits += 1
 
+    def positions(self, ap: str) -> Array:
+        """The positions of the samples kept for ``ap`` (merged ones included)."""
+        return self.sample_sets[ap].X if self.is_bayes else self.gps[ap].X
+
     def _box(self) -> PriorBox:
         # own frame: the start is the origin; the arena's axes are the common reference's
         return PriorBox(np.zeros(2), np.array(self.cfg.box_half), -self.frame_heading)
@@ -201,7 +210,8 @@ class RobotEstimator:
     def _job(self, ap: str, gp: GaussianProcess, n: int) -> tuple[object, tuple[object, ...]]:
         if self.is_bayes:
             prev = self.bayes.get(ap)
-            return fit_bayes, (self.cfg.kernel, gp.X.copy(), gp.y.copy(),
+            ss = self.sample_sets[ap]
+            return fit_bayes, (self.cfg.kernel, ss.X.copy(), ss.y.copy(), ss.w.copy(),
                                prev.hyper if prev else gp.hyper,
                                self.channel_prior.get(ap, BASE_PRIOR), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
@@ -230,7 +240,7 @@ class RobotEstimator:
         if n < self.cfg.warmup_samples or (n - self.cfg.warmup_samples) % every:
             return
         for ap, gp in self.gps.items():
-            if ap in self._jobs or gp.n < 2:
+            if ap in self._jobs or self.positions(ap).shape[0] < 2:
                 continue
             fn, args = self._job(ap, gp, n)
             if self._pool is None:

@@ -56,13 +56,14 @@ class Hyper:
 
 def log_marginal_likelihood(
     kind: KernelName, r2: Array, r: Array, theta: Array, with_grad: bool = True,
-    extra: Array | None = None,
+    extra: Array | None = None, noise_scale: Array | None = None,
 ) -> tuple[float, Array]:
     """LML and its gradient w.r.t. ``theta = log(signal_var, length, noise_var)``.
 
     ``r2`` holds the training inputs' pairwise squared distances (computed once per fit).
     ``extra`` is a fixed covariance added to ``K``: ``H B H^T`` for explicit basis functions
     with a Gaussian prior on their weights (R&W Eq. 2.43; ``r`` is then ``y - H b``).
+    ``noise_scale`` multiplies the noise variance per sample (``1 / w`` for merged samples).
     Gradient: ``d LML / d theta_j = 1/2 tr((alpha alpha^T - K^{-1}) dK/dtheta_j)``
     (R&W Eq. 5.9); every dK is symmetric, so the trace is an elementwise sum.
     """
@@ -70,7 +71,8 @@ def log_marginal_likelihood(
     M = len(r)
     K, dK_s, dK_l = kernel_and_grads(kind, r2, s2, ell)
     Kn = K.copy()
-    Kn[np.diag_indices(M)] += n2 + JITTER
+    scale = np.ones(M) if noise_scale is None else noise_scale
+    Kn[np.diag_indices(M)] += n2 * scale + JITTER
     if extra is not None:
         Kn += extra
     L, info = lapack.dpotrf(Kn, lower=1, clean=1, overwrite_a=1)
@@ -87,7 +89,7 @@ def log_marginal_likelihood(
     g = np.array([
         0.5 * np.vdot(W, dK_s),
         0.5 * np.vdot(W, dK_l),
-        0.5 * n2 * np.trace(W),
+        0.5 * n2 * float(np.diag(W) @ scale),
     ])
     return float(lml), g
 
@@ -95,6 +97,7 @@ def log_marginal_likelihood(
 def fit_hyperparameters(
     kind: KernelName, X: Array, r: Array, start: Hyper, rng: np.random.Generator,
     restarts: int = 1, max_fit_samples: int | None = None, basis: tuple[Array, Array] | None = None,
+    noise_scale: Array | None = None,
     bounds: tuple[tuple[float, float], ...] = BOUNDS, starts: tuple[Hyper, ...] = (),
     screen: bool = False,
 ) -> Hyper:
@@ -103,7 +106,8 @@ def fit_hyperparameters(
     With ``max_fit_samples`` the LML is evaluated on an evenly spaced subset of that size (in
     path order): three hyperparameters need far fewer samples than the map, and the cost is cubic.
     ``basis = (H, B)`` marginalises explicit basis functions ``H`` (M x p) with weight covariance
-    ``B``: ``r`` must then be the residual of their prior mean. ``starts`` are further fixed
+    ``B``: ``r`` must then be the residual of their prior mean; ``noise_scale`` as in
+    :func:`log_marginal_likelihood`. ``starts`` are further fixed
     starting points; ``screen`` optimizes only from the start with the best LML (one L-BFGS run
     instead of one per start).
     """
@@ -112,6 +116,8 @@ def fit_hyperparameters(
     if max_fit_samples is not None and len(X) > max_fit_samples:
         idx = np.linspace(0, len(X) - 1, max_fit_samples).round().astype(int)
         X, r = X[idx], r[idx]
+        if noise_scale is not None:
+            noise_scale = noise_scale[idx]
         if basis is not None:
             basis = (basis[0][idx], basis[1])
     extra = basis[0] @ basis[1] @ basis[0].T if basis is not None else None
@@ -126,11 +132,11 @@ def fit_hyperparameters(
     r2 = sqdist(X, X)
 
     def objective(theta: Array) -> tuple[float, Array]:
-        lml, g = log_marginal_likelihood(kind, r2, r, theta, extra=extra)
+        lml, g = log_marginal_likelihood(kind, r2, r, theta, extra=extra, noise_scale=noise_scale)
         return -lml, -g
 
     if screen and len(thetas) > 1:
-        thetas = [max(thetas, key=lambda t: log_marginal_likelihood(kind, r2, r, t, False, extra)[0])]
+        thetas = [min(thetas, key=lambda t: objective(t)[0])]
     best_theta, best_val = thetas[0], np.inf
     for t0 in thetas:
         res = minimize(objective, t0, jac=True, method="L-BFGS-B", bounds=list(zip(lb, ub, strict=True)),
@@ -256,25 +262,13 @@ class GaussianProcess:
         self.y = np.append(self.y, float(y))
         self._alpha = cho_solve((self._L, True), self._resid())
 
-    def append(self, x: Array, y: float) -> None:
-        """Add one sample to the data only (same thinning as :meth:`add`, no factor): for models
-        that build their own covariance at each refit."""
-        x = np.asarray(x, dtype=float).reshape(2)
-        if not (np.isfinite(x).all() and np.isfinite(y)):
-            raise EstimationError(f"append: expected a finite sample, got x={x}, y={y}")
-        if self.n >= self.max_samples:
-            self._evict(x, refactor=False)
-        self.X = np.vstack([self.X, x])
-        self.y = np.append(self.y, float(y))
-
-    def _evict(self, x_new: Array, refactor: bool = True) -> None:
+    def _evict(self, x_new: Array) -> None:
         P = np.vstack([self.X, x_new])
         d2 = sqdist(P, P)
         d2[np.diag_indices(len(P))] = np.inf
         i, j = np.unravel_index(np.argmin(d2), d2.shape)
         victim = int(min(i, j))  # the older of the closest pair; the new sample is the last row
-        if refactor:
-            self._L = _chol_delete(self._L, victim)
+        self._L = _chol_delete(self._L, victim)
         self.X = np.delete(self.X, victim, axis=0)
         self.y = np.delete(self.y, victim)
         self.evicted += 1

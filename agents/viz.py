@@ -23,7 +23,7 @@ class AgentViz:
         base = f"agents/{self.robot}"
         for ap, fix in core.fixes.items():
             if fix.ready and fix.posterior is not None:
-                self._log_posterior(f"{base}/{ap}", fix.posterior, core.estimator.gps[ap].X)
+                self._log_posterior(f"{base}/{ap}", fix.posterior, core.estimator.positions(ap))
                 continue
             if not fix.ready or fix.search is None:
                 continue

@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")
     b.add_argument("--scenarios", default="paper_3robots,realistic,three_aps",
                    help="accuracy: comma-separated scenario names from scenarios/")
+    b.add_argument("--variants", default="ours,paper,path_loss",
+                   help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle)")
     b.add_argument("--out", type=Path, default=Path("results"))
     rp = sub.add_parser("replay", help="run the estimator offline over recorded RSSI trajectories")
     rp.add_argument("files", nargs="+", type=Path)

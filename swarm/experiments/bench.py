@@ -112,7 +112,7 @@ def _header(exp: str, seeds: list[int], extra: str = "") -> str:
 
 
 def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = None,
-                   scenarios: str = "paper_3robots") -> None:
+                   scenarios: str = "paper_3robots", variants: str = "ours,paper,path_loss") -> None:
     from swarm.experiments import bench_report as rep
     from swarm.experiments import bench_runs
 
@@ -139,7 +139,13 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
 
             raise InputError(f"--ticks: expected an integer >= 2, got {ticks}")
         tag = f"{exp}-{ticks}" if ticks else exp
-        res = bench_runs.accuracy(out / tag / "", seeds, names, ticks)
+        chosen = {v.strip() for v in variants.split(",")} | {"ours"}
+        known = {label.split()[0] for label in bench_runs.ACCURACY_VARIANTS}
+        if chosen - known:
+            from swarm.errors import InputError
+
+            raise InputError(f"--variants: expected names from {sorted(known)}, got {sorted(chosen - known)}")
+        res = bench_runs.accuracy(out / tag, seeds, names, ticks, chosen)
         rep.report_accuracy(res, out / tag, _header(exp, seeds, (
             " Each trial is one in-process lockstep run (`swarm.experiments.offline`, the same estimates "
             "as `swarm run`, tested) with `--set seed=S ticks=T agent.gp.mean=M`; the oracle is told the "
@@ -169,5 +175,5 @@ def main(args: argparse.Namespace) -> int:
     exps = ["ap", "relative", "scalability", "rendezvous"] if args.experiment == "all" else [args.experiment]
     for exp in exps:
         run_experiment(exp, args.trials, args.out, getattr(args, "ticks", None),
-                       getattr(args, "scenarios", "paper_3robots"))
+                       getattr(args, "scenarios", "paper_3robots"), getattr(args, "variants", "ours,paper,path_loss"))
     return 0

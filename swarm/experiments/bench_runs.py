@@ -104,7 +104,7 @@ def _accuracy_record(s: dict[str, Any]) -> dict[str, float]:
 
 
 def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | None,
-             jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
+             variants: set[str] | None = None, jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
     """``{scenario: {variant: [record per seed]}}`` plus ``"oracle"``, trials two at a time."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -114,6 +114,8 @@ def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | Non
         n_ticks = ticks or sc.ticks
         every = max(1, math.ceil(n_ticks / ORACLE_EVALS))
         for i, (label, sets) in enumerate(ACCURACY_VARIANTS.items()):
+            if variants is not None and label.split()[0] not in variants:
+                continue
             for seed in seeds:
                 tag = f"{name}-t{n_ticks}-{label.split()[0]}-s{seed}"
                 args = [f"seed={seed}", f"ticks={n_ticks}", *sets]

@@ -94,19 +94,21 @@ def test_cell_noise_equals_dense() -> None:
 
 
 def test_basis_marginal_likelihood_gradient() -> None:
-    """The LML with a marginalised basis (``extra = H B H^T``): analytic vs finite differences."""
+    """The LML with a marginalised basis (``extra = H B H^T``) and per-sample noise scales:
+    analytic vs finite differences."""
     rng = np.random.default_rng(2)
     X = _path(20, rng)
     H = np.column_stack([np.ones(20), log_distance(np.array([[1.0, 1.0]]), X)[0]])
     extra = H @ BASE_PRIOR.cov @ H.T
     r = rng.normal(0, 2, 20)
+    scale = 1.0 / rng.integers(1, 4, 20)  # merged samples: noise variance / weight
     theta = np.log([3.0, 0.2, 1.5])
-    _, g = log_marginal_likelihood("rbf", sqdist(X, X), r, theta, extra=extra)
+    _, g = log_marginal_likelihood("rbf", sqdist(X, X), r, theta, extra=extra, noise_scale=scale)
     for j in range(3):
         e = np.zeros(3)
         e[j] = 1e-5
-        fd = (log_marginal_likelihood("rbf", sqdist(X, X), r, theta + e, False, extra)[0]
-              - log_marginal_likelihood("rbf", sqdist(X, X), r, theta - e, False, extra)[0]) / 2e-5
+        fd = (log_marginal_likelihood("rbf", sqdist(X, X), r, theta + e, False, extra, scale)[0]
+              - log_marginal_likelihood("rbf", sqdist(X, X), r, theta - e, False, extra, scale)[0]) / 2e-5
         assert g[j] == pytest.approx(fd, rel=1e-4, abs=1e-6)
 
 
@@ -158,3 +160,15 @@ def test_wide_posterior_when_data_cannot_pin_the_source() -> None:
     box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
     p = ap_posterior(X, y, DenseNoise(4.0 * np.eye(80)), box)
     assert p.var > 0.3 * box.moments().cov.trace() / 2
+
+
+def test_sample_set_merges_the_closest_pair_keeping_weighted_means() -> None:
+    from agents.samples import SampleSet
+
+    s = SampleSet(3)
+    for x, y in [((0.0, 0.0), -40.0), ((1.0, 0.0), -42.0), ((1.01, 0.0), -44.0), ((3.0, 0.0), -50.0)]:
+        s.add(x, y)
+    assert s.n == 3 and s.merged == 1
+    np.testing.assert_allclose(s.X[1], (1.005, 0.0))
+    assert s.y[1] == pytest.approx(-43.0) and list(s.w) == [1.0, 2.0, 1.0]
+    assert s.y @ s.w == pytest.approx(-40 - 42 - 44 - 50)  # nothing forgotten

@@ -62,7 +62,8 @@ def test_cycle_before_and_after_warmup_with_fake_clock() -> None:
     assert g is not None and set(g.ap) == {"ap0"}
     assert math.hypot(g.ap["ap0"].x - AP[0], g.ap["ap0"].y - AP[1]) < 0.15
     assert g.frame_heading == pytest.approx(0.25, abs=1e-4)  # compass - odom.theta
-    assert len(encode(g)) <= 200  # the gossip budget of one AP
+    assert g.channel is not None and "ap0" in g.channel  # located: it shares its channel evidence
+    assert len(encode(g)) <= 300  # the gossip budget of one AP (cov and channel included)
     core.close()
 
 
