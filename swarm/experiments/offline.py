@@ -13,6 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from threadpoolctl import threadpool_limits
+
 from agents.core import AgentCore
 from sim_world.core import WorldParams, initial_state, step
 from sim_world.wire import CommandBook, sense_messages, truth_message
@@ -45,6 +47,12 @@ def simulate(sc: Scenario, out: Path | None = None, clock: ClockFactory | None =
     ``clock(robot)`` gives each agent's clock (default ``time.perf_counter``); a fake clock makes
     the timing fields deterministic too.
     """
+    with threadpool_limits(1):  # as every agent process: same BLAS, same rounding, same estimates
+        return _simulate(sc, out, clock, on_tick)
+
+
+def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
+              on_tick: Callable[[int, dict[str, AgentCore]], None] | None) -> OfflineRun:
     p = WorldParams.from_scenario(sc)
     state = initial_state(p)
     cores = {rid: AgentCore(rid, sc, clock=clock(rid) if clock else time.perf_counter) for rid in p.robot_ids}
@@ -117,13 +125,10 @@ def main() -> int:
     """``python -m swarm.experiments.offline SCENARIO OUT [KEY=VALUE ...]`` (used by the benches)."""
     import sys
 
-    from threadpoolctl import threadpool_limits
-
     from swarm.scenario import load_scenario
 
     scenario, out, *sets = sys.argv[1:]
-    with threadpool_limits(1):  # one BLAS thread: the benches run two trials side by side
-        run_folder(load_scenario(scenario, sets), Path(out))
+    run_folder(load_scenario(scenario, sets), Path(out))
     return 0
 
 

@@ -93,7 +93,9 @@ def test_run_writes_every_file_and_summary_matches_recompute(short_run: Path) ->
         assert summary[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
     # every tick of truth, one row per robot
     assert len(_rows(short_run / "truth.csv")) == 300 * 3
-    assert summary["gossip_bytes_mean"] <= 200
+    assert summary["gossip_bytes_mean"] <= 300  # one AP with covariance and channel summary
+    for key in ("ap_coverage95", "rel_coverage95"):
+        assert 0.0 <= summary[key] <= 1.0, key
     assert summary["messages"]["rejected"] == 0
 
 
@@ -147,8 +149,9 @@ def test_recording_has_expected_entities(short_run: Path) -> None:
     paths = set(re.findall(r"Entity path: (\S+)", schema))
     for expected in ["/world/arena", "/world/ap/ap0", "/world/robots/r0/pose", "/world/robots/r1/ap_estimate/ap0",
                      "/world/robots/r0/sees/r1", "/metrics/rel_error/r0-r1", "/metrics/ap_error/r2/ap0",
-                     "/timing/hgp_ms/r0", "/timing/cycle_ms/r2", "/events", "/agents/r0/ap0/map",
-                     "/agents/r1/ap0/hgp"]:
+                     "/timing/hgp_ms/r0", "/timing/cycle_ms/r2", "/events", "/agents/r0/ap0/posterior",
+                     "/agents/r1/ap0/levels", "/agents/r0/ap0/ellipse",
+                     "/world/robots/r1/ap_estimate/ap0/ellipse", "/world/robots/r0/sees/r1/ellipse"]:
         assert expected in paths, expected
 
 
