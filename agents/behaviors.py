@@ -16,6 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from swarm.frames import wrap_angle
+
 
 @dataclass(frozen=True)
 class MotionLimits:
@@ -35,10 +37,6 @@ class WalkState:
     converged: bool = False
 
 
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def go_to(pose: tuple[float, float, float], goal: tuple[float, float], lim: MotionLimits,
           k_lin: float = 1.0, k_ang: float = 4.0) -> tuple[float, float]:
     """Unicycle position controller: ``(linear, angular)`` toward ``goal``."""
@@ -47,7 +45,7 @@ def go_to(pose: tuple[float, float, float], goal: tuple[float, float], lim: Moti
     dist = math.hypot(dx, dy)
     if dist < lim.goal_tolerance:
         return 0.0, 0.0
-    err = wrap(math.atan2(dy, dx) - th)
+    err = wrap_angle(math.atan2(dy, dx) - th)
     angular = max(-lim.max_turn, min(lim.max_turn, k_ang * err))
     linear = max(0.0, min(lim.max_speed, k_lin * dist)) * max(0.0, math.cos(err))
     return linear, angular

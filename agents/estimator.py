@@ -20,6 +20,7 @@ from agents.gp import GaussianProcess, Hyper, fit_hyperparameters, fit_model
 from agents.hgp import SourceEstimate, hgp_search
 from agents.kernels import KernelName, kernel
 from agents.samples import SampleSet
+from swarm.scenario import DEFAULT_RESOLUTIONS
 
 Array = NDArray[np.float64]
 EstimatorMean = Literal["bayes", "path_loss", "constant"]
@@ -75,7 +76,7 @@ class EstimatorConfig:
     max_samples: int = 300
     retrain_every: int = 10
     warmup_samples: int = 10
-    resolutions: tuple[float, ...] = (0.1, 0.05, 0.025, 0.0125)
+    resolutions: tuple[float, ...] = DEFAULT_RESOLUTIONS
     grid: int = 30
     restarts: int = 1  # random restarts of the first fit; periodic refits warm-start only
     apply_lag: int = 5  # samples between starting a background refit and applying it

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from sim_world.noise import COMPASS, DRIFT_DIST, DRIFT_TURN, normal
 from sim_world.radio import Channel
 from swarm.errors import InputError
+from swarm.frames import wrap_angle
 from swarm.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -139,16 +140,12 @@ def step(s: WorldState, commands: Array, p: WorldParams) -> WorldState:
         ds = scale * v * p.dt
         dth = w * p.dt
         poses[i, :2] = nxt
-        poses[i, 2] = _wrap(th + dth)
+        poses[i, 2] = wrap_angle(th + dth)
         ds_o, dth_o = ds * (1 + e_d[i]), dth * (1 + e_t[i])
         ot = odom[i, 2]
         odom[i, :2] += ds_o * np.array([math.cos(ot), math.sin(ot)])
-        odom[i, 2] = _wrap(ot + dth_o)
+        odom[i, 2] = wrap_angle(ot + dth_o)
     return replace(s, tick=s.tick + 1, poses=poses, odom=odom)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -166,7 +163,7 @@ def observe(s: WorldState, p: WorldParams) -> Observation:
     rssi = np.column_stack([ch.sample(s.poses[:, :2], s.tick, idx) for ch in p.channels])
     compass = s.poses[:, 2] + p.compass_std * normal(p.seed, COMPASS, s.tick, idx) \
         if p.compass_std else s.poses[:, 2].copy()
-    compass = (compass + np.pi) % (2 * np.pi) - np.pi
+    compass = wrap_angle(compass)
     return Observation(s.odom.copy(), compass, rssi)
 
 

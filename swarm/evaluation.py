@@ -15,19 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from swarm.frames import to_frame
 from swarm.scenario import Scenario
 
 
 def _read(path: Path) -> list[dict[str, str]]:
     with path.open(newline="", encoding="utf-8") as f:
         return list(csv.DictReader(f))
-
-
-def frame_point(start: tuple[float, float, float], x: float, y: float) -> tuple[float, float]:
-    """World point ``(x, y)`` in the frame of a robot that started at ``start`` (SPEC section 5)."""
-    c, s = math.cos(start[2]), math.sin(start[2])
-    dx, dy = x - start[0], y - start[1]
-    return (c * dx + s * dy, -s * dx + c * dy)
 
 
 def percentiles(values: list[float]) -> dict[str, float]:
@@ -85,7 +79,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
                 r = est.get((t, i, j))
                 if r is None:
                     continue
-                tx, ty = frame_point(start[i], truth[(t, j)][0], truth[(t, j)][1])
+                tx, ty = to_frame(start[i], truth[(t, j)][0], truth[(t, j)][1])
                 dx, dy = float(r["x"]) - tx, float(r["y"]) - ty
                 err = math.hypot(dx, dy)
                 rel_in.append(_inside95(dx, dy, r))
@@ -100,7 +94,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         key = (r["robot"], r["ap"])
         t = int(r["tick"])
         if t >= warm and r["robot"] in start and r["ap"] in ap_pos:
-            tx, ty = frame_point(start[r["robot"]], *ap_pos[r["ap"]])
+            tx, ty = to_frame(start[r["robot"]], *ap_pos[r["ap"]])
             ap_in.append(_inside95(float(r["x"]) - tx, float(r["y"]) - ty, r))
         if key not in last_ap or t >= last_ap[key][0]:
             last_ap[key] = (t, float(r["x"]), float(r["y"]))
@@ -110,7 +104,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         for ap, pos in ap_pos.items():
             if (rid, ap) in last_ap and rid in start:
                 _, x, y = last_ap[(rid, ap)]
-                tx, ty = frame_point(start[rid], *pos)
+                tx, ty = to_frame(start[rid], *pos)
                 errs_r.append(math.hypot(x - tx, y - ty))
         if errs_r:
             ap_ale[rid] = float(np.mean(errs_r))
@@ -159,8 +153,8 @@ def format_table(s: dict[str, Any]) -> str:
     for r, v in s["ap_ale_m"].items():
         lines.append(f"{'  AP error of ' + r + ' (last tick)':<34}{f(v, ' m'):>14}")
     lines.append(f"{'AP error, mean':<34}{f(s['ap_ale_mean_m'], ' m'):>14}")
-    lines.append(f"{'95% ellipse holds truth: AP / rel':<34}"
-                 f"{f(s.get('ap_coverage95', float('nan')))} / {f(s.get('rel_coverage95', float('nan')))}")
+    cov95 = f"{f(s.get('ap_coverage95', float('nan')))} / {f(s.get('rel_coverage95', float('nan')))}"
+    lines.append(f"{'95% ellipse holds truth: AP / rel':<34}{cov95:>14}")
     for k in ("hgp_ms", "cycle_ms"):
         p = s[k]
         lines.append(f"{k + ' p50/p95/p99':<34}{f(p['p50'])}/{f(p['p95'])}/{f(p['p99'])}".rstrip())

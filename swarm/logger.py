@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from swarm.frames import to_world
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import Estimate, Sense, Truth
 from swarm.proc import Liveliness, install_stop_handlers, write_stats
-from swarm.recording import color, ellipse95, log_static_world, open_recording, to_world
+from swarm.recording import color, ellipse95, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, open_session

@@ -15,6 +15,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from swarm.frames import to_world
+
 COLORS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
           (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128)]
 
@@ -73,9 +75,3 @@ def ellipse95(start: np.ndarray, p: tuple[float, float], cov: np.ndarray) -> lis
     t = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
     pts = np.asarray(p) + (axes @ np.vstack([np.cos(t), np.sin(t)])).T
     return [to_world(start, (float(a), float(b))) for a, b in pts]
-
-
-def to_world(start: np.ndarray, p: tuple[float, float]) -> tuple[float, float]:
-    """A point of a robot's own frame in the world frame (inverse of SPEC section 5's map)."""
-    c, s = np.cos(start[2]), np.sin(start[2])
-    return (float(start[0] + c * p[0] - s * p[1]), float(start[1] + s * p[0] + c * p[1]))

@@ -98,9 +98,12 @@ class GPConfig(_Frozen):
     retrain_every: Annotated[int, Field(ge=1)] = 10
 
 
+DEFAULT_RESOLUTIONS = (0.1, 0.05, 0.025, 0.0125)  # m per HGP level (the paper's)
+
+
 class HGPConfig(_Frozen):
     levels: Annotated[int, Field(ge=1, le=12)] = 4
-    resolutions: list[PositiveFloat] = Field(default_factory=lambda: [0.1, 0.05, 0.025, 0.0125])
+    resolutions: list[PositiveFloat] = Field(default_factory=lambda: list(DEFAULT_RESOLUTIONS))
     grid: Annotated[int, Field(ge=3, le=1000)] = 30
 
     @model_validator(mode="after")

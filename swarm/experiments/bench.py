@@ -25,8 +25,9 @@ import numpy as np
 from agents.gp import GaussianProcess, fit_hyperparameters
 from agents.hgp import dense_search, hgp_search
 from agents.kernels import kernel
+from swarm.scenario import DEFAULT_RESOLUTIONS
 
-RES = [0.1, 0.05, 0.025, 0.0125]
+RES = list(DEFAULT_RESOLUTIONS)
 
 
 def _median_ms(fn: Callable[[], object], repeat: int) -> float:

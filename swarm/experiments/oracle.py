@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from agents.ap_posterior import CellNoise, DenseNoise, Gaussian2, PriorBox, ap_posterior
 from agents.relative import FrameView, locate_neighbor
 from sim_world.radio import CELL
-from swarm.evaluation import frame_point
+from swarm.frames import to_frame
 from swarm.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -92,7 +92,7 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
             if s is None:
                 continue
             known = Gaussian2(np.array([ap.rssi_d0, ap.path_loss_exponent]), KNOWN * np.eye(2))
-            true_c = np.array(frame_point(start[rid], *ap.position))
+            true_c = np.array(to_frame(start[rid], *ap.position))
             for t in eval_ticks:
                 n = int(np.searchsorted(s.ticks, t, side="right"))
                 if n < 2:
@@ -117,7 +117,7 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
                 fix = locate_neighbor(me, peer)
                 if fix is None:
                     continue
-                tx, ty = frame_point(start[i], *truth[(t, j)][:2])
+                tx, ty = to_frame(start[i], *truth[(t, j)][:2])
                 e = math.hypot(fix.position[0] - tx, fix.position[1] - ty)
                 errs.append(e)
                 if t >= final_from:

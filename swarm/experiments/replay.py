@@ -21,6 +21,7 @@ import numpy as np
 from agents.estimator import EstimatorConfig, RobotEstimator
 from agents.relative import relative_position
 from swarm.errors import DataFileError
+from swarm.frames import to_frame, to_world
 from swarm.scenario import Scenario, load_scenario, parse_scenario
 
 COLUMNS = ["seq", "x_m", "y_m", "rssi_value"]
@@ -98,13 +99,9 @@ def pairwise_errors(results: dict[str, dict], starts: dict[str, tuple[float, flo
             if i == j or i not in starts or j not in starts:
                 continue
             si, sj = starts[i], starts[j]
-            p, _ = relative_position(np.array(ri["ap"]), ri["var"], np.array(rj["ap"]), rj["var"],
-                                     np.array(rj["last"]), si[2], sj[2])
-            c, s = math.cos(sj[2]), math.sin(sj[2])
-            wj = (sj[0] + c * rj["last"][0] - s * rj["last"][1], sj[1] + s * rj["last"][0] + c * rj["last"][1])
-            ci, sn = math.cos(si[2]), math.sin(si[2])
-            dx, dy = wj[0] - si[0], wj[1] - si[1]
-            truth = (ci * dx + sn * dy, -sn * dx + ci * dy)
+            p, _ = relative_position(np.array(ri["ap"]), np.array(ri["cov"]), np.array(rj["ap"]),
+                                     np.array(rj["cov"]), np.array(rj["last"]), si[2], sj[2])
+            truth = to_frame(si, *to_world(sj, tuple(rj["last"])))
             errs[f"{i}->{j}"] = math.dist(p, truth)
     return errs
 
