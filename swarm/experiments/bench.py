@@ -151,6 +151,8 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
             " Each trial is one in-process lockstep run (`swarm.experiments.offline`, the same estimates "
             "as `swarm run`, tested) with `--set seed=S ticks=T agent.gp.mean=M`; the oracle is told the "
             "channel and computes the exact AP posterior mean from the same `sense.csv`.")))
+        if exp == "relative":
+            rep.plot_vs_noise(res, out / tag)
     elif exp == "scalability":
         rep.report_scalability(bench_runs.scalability(folder, seeds), folder,
                                _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/scale_*.yaml`; "

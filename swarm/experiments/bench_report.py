@@ -91,27 +91,21 @@ def report_ap(res: dict[str, dict[str, Records]], out: Path, header: str) -> Non
 
 
 # ------------------------------------------------------------------ experiment 2
-def report_relative(res: dict[str, dict[str, Records]], out: Path, header: str) -> None:
-    rows = []
-    for noise, by in res.items():
-        for mean, recs in by.items():
-            rows.append([noise, mean, ms(col(recs, "rmse_m")), ms(col(recs, "rmse_final_m")),
-                         ms(col(recs, "ale_m")), med(col(recs, "hgp_p50_ms")), med(col(recs, "cycle_p50_ms")),
-                         med(col(recs, "cycle_p95_ms"), 1), med(col(recs, "agent_cpu_pct"), 0),
-                         med(col(recs, "gossip_b"), 0), str(len(recs))])
-    t = table(["shadowing", "GP mean", "rel. RMSE [m]", "final 10% RMSE [m]", "AP error [m]", "HGP p50 [ms]",
-               "cycle p50 [ms]", "cycle p95 [ms]", "CPU/agent [%]", "gossip [B]", "trials"], rows)
-    write(out, "Relative localization vs shadowing noise", f"{header}\n\n{t}", res)
+def plot_vs_noise(res: dict[str, dict[str, Records]], out: Path) -> None:
+    """Relative RMSE against the shadowing std (scenario names ``paper_noise_<N>db``), per variant."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    noises = [int(n.removesuffix("dB")) for n in res]
-    for mean in next(iter(res.values())):
-        m = [np.mean(col(res[n][mean], "rmse_m")) for n in res]
-        s = [np.std(col(res[n][mean], "rmse_m")) for n in res]
-        ax.errorbar(noises, m, yerr=s, marker="o", capsize=3, label=mean)
-    ax.set_xlabel("shadowing std [dB]")
-    ax.set_ylabel("relative RMSE [m] (Euclidean)")
-    ax.legend()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    noises = [int(n.removeprefix("paper_noise_").removesuffix("db")) for n in res]
+    for label in next(iter(res.values())):
+        for k, key in enumerate(("rmse_m", "rmse_final_m")):
+            m = [np.mean(col(res[n][label], key)) for n in res]
+            sd = [np.std(col(res[n][label], key)) for n in res]
+            ax[k].errorbar(noises, m, yerr=sd, marker="o", capsize=3, label=label)
+    for k, title in enumerate(("all ticks >= warmup", "last 10 % of ticks")):
+        ax[k].set_xlabel("shadowing std [dB]")
+        ax[k].set_ylabel("relative RMSE [m] (Euclidean)")
+        ax[k].set_title(title)
+    ax[0].legend()
     _save(plt, fig, out / "rmse_vs_noise.png")
 
 

@@ -1,8 +1,8 @@
 """Experiments 2-4 through the real multi-process runtime: every trial is one ``swarm run``.
 
-2. relative localization under shadowing noise 1-8 dB (paper Fig. 8): RMSE, per-iteration time,
-   CPU per agent process, gossip bytes; the paper's method (constant mean), ours (path-loss mean)
-   with the paper's random walk, and ours with informative motion (``source_seek``);
+2. accuracy against the information limit (:func:`accuracy`; ``relative`` is its shadowing-noise
+   sweep, paper Fig. 8): ours, the paper's method and the previous default beside the oracle, in
+   in-process trials two at a time;
 3. scalability (paper Table III): RMSE and per-iteration time for the four arena/team sizes, with
    a dense search's time over the whole arena measured beside HGP on the same GP;
 4. rendezvous: success rate and final spread.
@@ -33,12 +33,6 @@ from swarm.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 MEANS = ("constant", "path_loss")
-# the paper's method, ours with the paper's motion, ours with informative motion
-VARIANTS = {
-    "constant": ["agent.gp.mean=constant", "agent.behavior=random_walk"],
-    "path_loss": ["agent.gp.mean=path_loss", "agent.behavior=random_walk"],
-    "path_loss+source_seek": ["agent.gp.mean=path_loss", "agent.behavior=source_seek"],
-}
 NOISE_DB = (1, 2, 4, 6, 8)
 SCALE = ("scale_3x2_3robots", "scale_4x3_6robots", "scale_5x4_8robots", "scale_6x5_10robots")
 SUCCESS_SPREAD_M = 0.5  # rendezvous succeeds when every pair ends within this distance
@@ -169,21 +163,6 @@ def _record(summary: dict[str, Any]) -> dict[str, float]:
 
 def _progress(tag: str, t0: float) -> None:
     print(f"  {tag:<40} done at {time.monotonic() - t0:7.1f} s", file=sys.stderr, flush=True)
-
-
-def relative(out: Path, seeds: list[int]) -> dict[str, dict[str, list[dict[str, float]]]]:
-    """``{f"{noise}dB": {mean: [record per seed]}}``."""
-    res: dict[str, dict[str, list[dict[str, float]]]] = {}
-    t0 = time.monotonic()
-    for noise in NOISE_DB:
-        sc = SCENARIOS / f"paper_noise_{noise}db.yaml"
-        for label, sets in VARIANTS.items():
-            for seed in seeds:
-                tag = f"noise{noise}-{label}-s{seed}"
-                s = run_trial(sc, out / "runs" / tag, [f"seed={seed}", *sets])
-                res.setdefault(f"{noise}dB", {}).setdefault(label, []).append(_record(s))
-                _progress(tag, t0)
-    return res
 
 
 def dense_vs_hgp_ms(run: Path, sc: Scenario, repeat: int = 3) -> tuple[float, float]:

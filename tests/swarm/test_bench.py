@@ -41,12 +41,16 @@ def test_bench_rejects_bad_arguments(tmp_path: Path) -> None:
 
 
 def test_report_tables_from_records(tmp_path: Path) -> None:
-    rec = {"rmse_m": 1.0, "rmse_final_m": 0.5, "ale_m": 0.3, "hgp_p50_ms": 1.0, "cycle_p50_ms": 4.0,
-           "cycle_p95_ms": 9.0, "gossip_b": 162.0, "agent_cpu_pct": 30.0, "deadline_misses": 0, "wall_s": 6.0}
-    res = {"1dB": {"constant": [rec, rec | {"rmse_m": 3.0}], "path_loss": [rec]}}
-    bench_report.report_relative(res, tmp_path, "header")
+    rec = {"rmse_m": 1.0, "rmse_final_m": 0.5, "ale_m": 0.3, "ap_cov95": 0.95, "rel_cov95": 0.93,
+           "wall_s": 6.0, "hgp_p50_ms": 1.0, "cycle_p50_ms": 4.0, "cycle_p95_ms": 9.0, "gossip_b": 162.0,
+           "agent_cpu_pct": 30.0, "deadline_misses": 0}
+    res = {"paper_noise_1db": {"ours (bayes)": [rec, rec | {"rmse_m": 3.0}],
+                               "oracle": [{"rmse_m": 0.5, "rmse_final_m": 0.25, "ale_m": 0.1}] * 2}}
+    bench_report.report_accuracy(res, tmp_path, "header")
+    bench_report.plot_vs_noise(res, tmp_path)
     table = (tmp_path / "table.md").read_text()
-    assert "| 1dB | constant | 2.000 ± 1.000 |" in table  # mean ± std over trials
+    # mean ± std over trials, and the ratio of means to the oracle's
+    assert "| paper_noise_1db | ours (bayes) | 2.000 ± 1.000 | 0.500 ± 0.000 | 0.300 ± 0.000 | 4.00 | 2.00 |" in table
     assert (tmp_path / "rmse_vs_noise.png").exists()
     ren = {"path_loss": [rec | {"spread0_m": 2.6, "spread_m": 0.3, "ratio": 0.3 / 2.6, "success": 1.0},
                          rec | {"spread0_m": 2.6, "spread_m": 0.9, "ratio": 0.9 / 2.6, "success": 0.0}]}
