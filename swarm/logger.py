@@ -50,6 +50,7 @@ class Recorder:
         self.truth: dict[int, Truth] = {}
         self.paths: dict[str, list[tuple[float, float]]] = {}
         self.est_seen: set[tuple[str, int]] = set()
+        self.sense_seen: set[tuple[str, int]] = set()
         self.truth_ticks: set[int] = set()
         self.last_tick = -1
         ap = {a.id: a.position for a in sc.access_points}
@@ -78,6 +79,10 @@ class Recorder:
         self.csv.flush()
 
     def on_sense(self, m: Sense) -> None:
+        key = (m.robot, m.tick)
+        if key in self.sense_seen:
+            return  # the world re-sent this tick
+        self.sense_seen.add(key)
         self.csv.sense(m)
 
     def on_estimate(self, m: Estimate) -> None:
@@ -118,7 +123,9 @@ class Recorder:
 
     def done(self) -> bool:
         last = self.sc.ticks - 1
-        return last in self.truth_ticks and all((r, last) in self.est_seen for r in self.sc.robots.ids)
+        # the last tick's truth, sense and estimates come on three subscriptions in any order
+        return last in self.truth_ticks and all((r, last) in self.est_seen and (r, last) in self.sense_seen
+                                                for r in self.sc.robots.ids)
 
     def close(self) -> None:
         self.csv.close()
