@@ -139,7 +139,8 @@ class RobotEstimator:
                  background: bool = False, deterministic: bool = True) -> None:
         self.cfg = cfg
         self.ap_ids = list(ap_ids)
-        gp_mean = "constant" if cfg.mean == "bayes" else cfg.mean  # bayes: the GP holds the data
+        # bayes keeps its samples in ``sample_sets``; its GP objects only carry the start hyperparameters
+        gp_mean = "constant" if cfg.mean == "bayes" else cfg.mean
         self.gps = {a: GaussianProcess(cfg.kernel, gp_mean, cfg.max_samples) for a in ap_ids}
         self._pending: list[tuple[Array, dict[str, float]]] = []  # samples before the first fit
         self._seed = seed
