@@ -57,10 +57,6 @@ class Gaussian2:
     mean: Array
     cov: Array
 
-    @property
-    def info(self) -> Array:
-        return np.linalg.inv(self.cov)
-
 
 # Channel weights prior: eta ~ N(3, 0.3^2) (indoor exponents are 2-4), d0 broad (dBm at 1 m).
 ETA_PRIOR = (3.0, 0.3)

@@ -19,7 +19,7 @@ from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, s
 from agents.channel import fused_prior
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.relative import FrameView, locate_neighbor
-from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing
+from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing, sym2
 from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
@@ -145,8 +145,7 @@ class AgentCore:
                 g = self.peers[rid].latest
                 if g is not None and g.channel and ap in g.channel:
                     c = g.channel[ap]
-                    info = np.array([[c.info[0], c.info[1]], [c.info[1], c.info[2]]])
-                    own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(info)))
+                    own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info)))))
             if own:
                 out[ap] = fused_prior(own)
         return out
@@ -198,7 +197,7 @@ class AgentCore:
             g = self._peer_gossip(tick, self.peers[rid])
             if g is None or not me.ap:
                 continue
-            view = FrameView({a: ((e.x, e.y), _cov2(e)) for a, e in g.ap.items()},
+            view = FrameView({a: ((e.x, e.y), np.array(e.cov_matrix())) for a, e in g.ap.items()},
                              (g.pose.x, g.pose.y), g.frame_heading)
             fix = locate_neighbor(me, view)
             if fix is not None:
@@ -253,10 +252,3 @@ def _psd_round(c: tuple[float, float, float]) -> tuple[float, float, float]:
     else:
         xy = 0.0
     return xx, xy, yy
-
-
-def _cov2(e: ApEstimate) -> np.ndarray:
-    if e.cov is None:
-        return e.var * np.eye(2)
-    xx, xy, yy = e.cov
-    return np.array([[xx, xy], [xy, yy]])

@@ -20,6 +20,7 @@ from agents.gp import GaussianProcess, Hyper, fit_hyperparameters, fit_model
 from agents.hgp import SourceEstimate, hgp_search
 from agents.kernels import KernelName, kernel
 from agents.samples import SampleSet
+from swarm.messages import sym2
 from swarm.scenario import DEFAULT_RESOLUTIONS
 
 Array = NDArray[np.float64]
@@ -110,10 +111,7 @@ class ApFix:
     @property
     def cov2(self) -> Array:
         """The 2x2 covariance (m^2)."""
-        if self.cov is None:
-            return self.var * np.eye(2)
-        xx, xy, yy = self.cov
-        return np.array([[xx, xy], [xy, yy]])
+        return np.array(sym2(self.cov if self.cov is not None else (self.var, 0.0, self.var)))
 
 
 NOT_READY = ApFix(False)

@@ -101,10 +101,9 @@ class Recorder:
                 w = to_world(start, (e.x, e.y))
                 self.rec.log(f"world/robots/{m.robot}/ap_estimate/{ap}",
                              rr.Points2D([w], radii=[0.025], colors=[color(int(m.robot[1:]))]))
-                cov = (np.array([[e.cov[0], e.cov[1]], [e.cov[1], e.cov[2]]]) if e.cov is not None
-                       else e.var * np.eye(2))
                 self.rec.log(f"world/robots/{m.robot}/ap_estimate/{ap}/ellipse",
-                             rr.LineStrips2D([ellipse95(start, (e.x, e.y), cov)], colors=[color(int(m.robot[1:]))]))
+                             rr.LineStrips2D([ellipse95(start, (e.x, e.y), np.array(e.cov_matrix()))],
+                                             colors=[color(int(m.robot[1:]))]))
                 if ap in self.ap_world:
                     err = math.dist(w, self.ap_world[ap])
                     self.rec.log(f"metrics/ap_error/{m.robot}/{ap}", rr.Scalars(err))

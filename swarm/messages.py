@@ -41,6 +41,15 @@ class Point(_Msg):
 NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 
 
+Sym2 = tuple[tuple[float, float], tuple[float, float]]
+
+
+def sym2(upper: tuple[float, float, float]) -> Sym2:
+    """The symmetric 2x2 matrix of an upper triangle ``[xx, xy, yy]``."""
+    xx, xy, yy = upper
+    return ((xx, xy), (xy, yy))
+
+
 def _check_psd(xx: float, xy: float, yy: float, name: str) -> None:
     if xx < 0 or yy < 0 or xx * yy - xy * xy < -1e-12 * max(xx * yy, 1e-300):
         raise ValueError(f"{name}: expected a positive semi-definite [xx, xy, yy], got {[xx, xy, yy]}")
@@ -57,6 +66,10 @@ class ApEstimate(_Msg):
         if self.cov is not None:
             _check_psd(*self.cov, "cov")
         return self
+
+    def cov_matrix(self) -> Sym2:
+        """The 2x2 covariance; an isotropic ``var`` when the sender gave none."""
+        return sym2(self.cov if self.cov is not None else (self.var, 0.0, self.var))
 
 
 class ChannelSummary(_Msg):
