@@ -12,6 +12,8 @@ import logging
 import time
 from dataclasses import dataclass
 
+from threadpoolctl import threadpool_limits
+
 from agents.core import AgentCore
 from agents.viz import AgentViz
 from swarm.inbox import Inbox
@@ -35,6 +37,9 @@ class AgentOptions:
 
 
 def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
+    # one BLAS thread for the whole process (refit worker included), whoever started it: N agents
+    # share the cores, and threaded BLAS in each oversubscribes them
+    threadpool_limits(limits=1)
     stop = install_stop_handlers()
     keys = KeySpace(sc.name)
     core = AgentCore(robot, sc, background=opts.background_refit)
