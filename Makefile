@@ -22,10 +22,13 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/swarm bench core
 
-# every experiment of docs/RESULTS.md, with the trial counts used there (about 40 min here)
+# every experiment of docs/RESULTS.md, with the trial counts used there (about 2 h here)
 bench-all: $(STAMP)
+	$(BIN)/swarm bench accuracy --trials 10 --scenarios paper_3robots,realistic,three_aps
+	$(BIN)/swarm bench accuracy --trials 6 --scenarios paper_3robots --ticks 1800 --variants ours,paper
+	$(BIN)/swarm bench accuracy --trials 2 --scenarios scale_6x5_10robots --ticks 1800 --variants ours
+	$(BIN)/swarm bench relative --trials 5 --variants ours,paper
 	$(BIN)/swarm bench ap --trials 10
-	$(BIN)/swarm bench relative --trials 10
 	$(BIN)/swarm bench rendezvous --trials 5
 	$(BIN)/swarm bench scalability --trials 3
 

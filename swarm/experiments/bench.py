@@ -139,7 +139,8 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
             from swarm.errors import InputError
 
             raise InputError(f"--ticks: expected an integer >= 2, got {ticks}")
-        tag = f"{exp}-{ticks}" if ticks else exp
+        # one folder per (scenarios, ticks): two accuracy runs never overwrite each other's table
+        tag = (exp if exp == "relative" else f"{exp}-{'+'.join(names)}") + (f"-t{ticks}" if ticks else "")
         chosen = {v.strip() for v in variants.split(",")} | {"ours"}
         known = {label.split()[0] for label in bench_runs.ACCURACY_VARIANTS}
         if chosen - known:
