@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.ap_posterior import Gaussian2
+from agents.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
 from agents.channel import fused_prior
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
@@ -24,8 +24,8 @@ from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
-RENDEZVOUS_EXPLORE_SAMPLES = 150
-PSD_ROUND_TRIES = 50  # about 5 s of source seeking before heading for the others
+RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of source seeking before heading for the others
+PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
 
 
 @dataclass
@@ -75,6 +75,7 @@ class AgentCore:
                                         [ap.id for ap in scenario.access_points],
                                         seed=scenario.seed * 1000 + self.index, background=background,
                                         deterministic=self.lockstep)
+        self.estimator.channel_prior = self._channel_prior
         self.motion_rng = np.random.default_rng([scenario.seed, 2, self.index])
         self.limits = MotionLimits(max_speed=scenario.robots.max_speed)
         self.walk = WalkState()
@@ -104,7 +105,6 @@ class AgentCore:
         self.pose = (s.odom.x, s.odom.y, s.odom.theta)
         self.heading.add(s.compass - s.odom.theta)
         self.estimator.frame_heading = self.heading.mean
-        self.estimator.channel_prior = self._channel_prior()
         self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi))
         t0 = self.clock()
         self.fixes = self.estimator.locate((s.odom.x, s.odom.y))
@@ -136,19 +136,15 @@ class AgentCore:
                                         info=_psd_round((info[0, 0], info[0, 1], info[1, 1])))
         return out or None
 
-    def _channel_prior(self) -> dict[str, Gaussian2]:
-        """Per AP: the base prior times every peer's latest own-evidence summary."""
-        out: dict[str, Gaussian2] = {}
-        for ap in self.estimator.ap_ids:
-            own = []
-            for rid in sorted(self.peers):
-                g = self.peers[rid].latest
-                if g is not None and g.channel and ap in g.channel:
-                    c = g.channel[ap]
-                    own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info)))))
-            if own:
-                out[ap] = fused_prior(own)
-        return out
+    def _channel_prior(self, ap: str) -> Gaussian2:
+        """The base prior times every peer's latest own-evidence summary for ``ap``."""
+        own = []
+        for rid in sorted(self.peers):
+            g = self.peers[rid].latest
+            if g is not None and g.channel and ap in g.channel:
+                c = g.channel[ap]
+                own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info)))))
+        return fused_prior(own) if own else BASE_PRIOR
 
     # ---------------------------------------------------------------- peers
     def on_gossip(self, g: Gossip) -> bool:

@@ -8,6 +8,7 @@ job started at sample ``n`` is applied exactly when sample ``n + lag`` has been 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal
@@ -149,9 +150,9 @@ class RobotEstimator:
         self._jobs: dict[str, _Job] = {}
         self.bayes: dict[str, BayesFit] = {}
         self.sample_sets = {a: SampleSet(cfg.max_samples) for a in ap_ids} if cfg.mean == "bayes" else {}
-        # set by the caller before :meth:`add`: the fused channel prior per AP and the heading of
-        # the own frame in the common reference (orients the AP's prior box)
-        self.channel_prior: dict[str, Gaussian2] = {}
+        # set by the caller: the fused channel prior of an AP (asked for only when a refit job
+        # starts) and the heading of the own frame in the common reference (orients the prior box)
+        self.channel_prior: Callable[[str], Gaussian2] = lambda ap: BASE_PRIOR
         self.frame_heading = 0.0
 
     @property
@@ -213,7 +214,7 @@ class RobotEstimator:
             ss = self.sample_sets[ap]
             return fit_bayes, (self.cfg.kernel, ss.X.copy(), ss.y.copy(), ss.w.copy(),
                                prev.hyper if prev else gp.hyper,
-                               self.channel_prior.get(ap, BASE_PRIOR), self._box(), self.cfg.grid,
+                               self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
                                self._rng(ap, n), self.cfg.max_fit_samples,
                                (n - self.cfg.warmup_samples) % self.cfg.retrain_every == 0)

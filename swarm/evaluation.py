@@ -50,7 +50,7 @@ def _share(flags: list[bool | None]) -> float:
     return float(sum(known) / len(known)) if known else float("nan")
 
 
-def _rmse(errs: list[float]) -> float:
+def rmse(errs: list[float]) -> float:
     return float(math.sqrt(sum(e * e for e in errs) / len(errs))) if errs else float("nan")
 
 
@@ -120,10 +120,10 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         "ticks": sc.ticks,
         "ticks_completed": ticks_done,
         "robots": len(robots),
-        "rel_rmse_m": _rmse(errs),
-        "rel_rmse_final_m": _rmse(errs_final),
+        "rel_rmse_m": rmse(errs),
+        "rel_rmse_final_m": rmse(errs_final),
         "rel_coverage": (len(errs) / triples) if triples else 0.0,
-        "rel_rmse_per_robot_m": {i: _rmse(per_obs[i]) for i in robots if per_obs[i]},
+        "rel_rmse_per_robot_m": {i: rmse(per_obs[i]) for i in robots if per_obs[i]},
         "ap_ale_m": ap_ale,
         "ap_ale_mean_m": float(np.mean(list(ap_ale.values()))) if ap_ale else float("nan"),
         "ap_coverage95": _share(ap_in),

@@ -18,8 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.ap_posterior import CellNoise, DenseNoise, Gaussian2, PriorBox, ap_posterior
+from agents.kernels import sqdist
 from agents.relative import FrameView, locate_neighbor
 from sim_world.radio import CELL
+from swarm.evaluation import rmse
 from swarm.frames import to_frame
 from swarm.scenario import Scenario
 
@@ -40,8 +42,7 @@ def _noise(sc: Scenario, s: Samples, n: int) -> CellNoise | DenseNoise:
     r = sc.radio
     iid = r.multipath_std**2 + (QUANT_VAR if r.quantize else 0.0) + 1e-6
     if r.shadowing_correlation > 0:
-        W = s.world[:n]
-        d = np.sqrt(((W[:, None, :] - W[None, :, :]) ** 2).sum(-1))
+        d = np.sqrt(sqdist(s.world[:n], s.world[:n]))
         K = r.shadowing_std**2 * np.exp(-d / r.shadowing_correlation) + iid * np.eye(n)
         return DenseNoise(K)
     cells = np.floor(s.world[:n] / CELL).astype(np.int64)
@@ -73,8 +74,8 @@ def load_samples(run: Path, sc: Scenario) -> tuple[dict[tuple[str, str], Samples
 
 
 def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
-    """Relative RMSE (all ticks >= warmup, last 10 %) and AP error of the oracle, on ticks
-    ``warmup, warmup + every, ...``; the same ticks' RMSE of the run's own ``estimates.csv``."""
+    """Relative RMSE (all ticks >= warmup, last 10 %) and the last evaluated tick's AP error of
+    the oracle, on ticks ``warmup, warmup + every, ...``."""
     samples, truth = load_samples(run, sc)
     robots = sc.robots.ids
     start = {rid: truth[(0, rid)] for rid in robots}
@@ -122,12 +123,8 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
                 errs.append(e)
                 if t >= final_from:
                     final.append(e)
-    return {"rel_rmse_m": _rmse(errs), "rel_rmse_final_m": _rmse(final),
+    return {"rel_rmse_m": rmse(errs), "rel_rmse_final_m": rmse(final),
             "ap_ale_mean_m": float(np.mean(ap_err)) if ap_err else float("nan")}
-
-
-def _rmse(e: list[float]) -> float:
-    return float(np.sqrt(np.mean(np.square(e)))) if e else float("nan")
 
 
 def main() -> int:
