@@ -305,7 +305,7 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
     center, half = box.bounds()
     trace: list[Level] = []
     log_z = -np.inf  # log p(y | path loss), refined level by level
-    outside = 0.0  # evidence of the previous levels' cells outside the current window
+    log_outside = -np.inf  # log evidence of the previous levels' cells outside the current window
     for k in range(levels):
         xs, ys, C = _grid(center, half, grid)
         cell = np.array([xs[1] - xs[0], ys[1] - ys[0]])
@@ -313,7 +313,8 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         logp, b_mean, b_cov = _weights_given_c(cand, st, prior)
         logw = logp + box.log_density(C)
         log_area = float(np.log(cell[0] * cell[1]))
-        log_z = float(np.logaddexp(np.log(max(outside, 1e-300)), logsumexp(logw) + log_area)) \
+        # in log space: an evidence of 300 samples is far below the smallest double
+        log_z = float(np.logaddexp(log_outside, logsumexp(logw) + log_area)) \
             if np.isfinite(logw).any() else -np.inf
         w = np.exp(logw - logw.max()) if np.isfinite(logw).any() else np.full(len(C), 1.0 / len(C))
         w /= w.sum()
@@ -322,7 +323,8 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
             break
         new_center, new_half = _next_window(C, logw, cell, center, half)
         inside = (np.abs(C - new_center) <= new_half + 1e-12).all(1)
-        outside = float(np.exp(log_z) * w[~inside].sum()) if np.isfinite(log_z) else 0.0
+        tail = float(w[~inside].sum())
+        log_outside = log_z + np.log(tail) if tail > 0 and np.isfinite(log_z) else -np.inf
         center, half = new_center, new_half
     post = _moments(C, w, cell)
     beta = _mix_beta(w, b_mean, b_cov)
