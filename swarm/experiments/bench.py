@@ -25,6 +25,7 @@ import numpy as np
 from agents.gp import GaussianProcess, fit_hyperparameters
 from agents.hgp import dense_search, hgp_search
 from agents.kernels import kernel
+from swarm.errors import InputError
 from swarm.scenario import DEFAULT_RESOLUTIONS
 
 RES = list(DEFAULT_RESOLUTIONS)
@@ -132,20 +133,14 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
                  else [n.strip() for n in scenarios.split(",") if n.strip()])
         for n in names:
             if not (bench_runs.SCENARIOS / f"{n}.yaml").exists():
-                from swarm.errors import InputError
-
                 raise InputError(f"--scenarios: expected names of scenarios/*.yaml, got {n!r}")
         if ticks is not None and ticks < 2:
-            from swarm.errors import InputError
-
             raise InputError(f"--ticks: expected an integer >= 2, got {ticks}")
         # one folder per (scenarios, ticks): two accuracy runs never overwrite each other's table
         tag = (exp if exp == "relative" else f"{exp}-{'+'.join(names)}") + (f"-t{ticks}" if ticks else "")
         chosen = {v.strip() for v in variants.split(",")} | {"ours"}
         known = {label.split()[0] for label in bench_runs.ACCURACY_VARIANTS}
         if chosen - known:
-            from swarm.errors import InputError
-
             raise InputError(f"--variants: expected names from {sorted(known)}, got {sorted(chosen - known)}")
         res = bench_runs.accuracy(out / tag, seeds, names, ticks, chosen)
         rep.report_accuracy(res, out / tag, _header(exp, seeds, (
@@ -169,8 +164,6 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
 
 def main(args: argparse.Namespace) -> int:
     if args.trials is not None and args.trials < 1:
-        from swarm.errors import InputError
-
         raise InputError(f"--trials: expected an integer >= 1, got {args.trials}")
     if args.experiment == "core":
         res = bench_core()
