@@ -90,6 +90,7 @@ class AgentCore:
         self._gossip: Gossip | None = None
         self._result: tuple[Estimate, Cmd] | None = None
         self.ignored = 0  # duplicate / out-of-order messages
+        self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
 
     # ---------------------------------------------------------------- sensing
     def on_sense(self, s: Sense) -> Gossip | None:
@@ -100,12 +101,7 @@ class AgentCore:
             self.ignored += 1
             return None
         self._t_sense = self.clock()
-        self.tick = s.tick
-        self._result = None
-        self.pose = (s.odom.x, s.odom.y, s.odom.theta)
-        self.heading.add(s.compass - s.odom.theta)
-        self.estimator.frame_heading = self.heading.mean
-        self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi))
+        self._learn(s)
         t0 = self.clock()
         self.fixes = self.estimator.locate((s.odom.x, s.odom.y))
         self._hgp_ms = (self.clock() - t0) * 1e3
@@ -115,6 +111,25 @@ class AgentCore:
                               pose=pose, frame_heading=round(self.heading.mean, 5),
                               channel=self._channel_dict())
         return self._gossip
+
+    def absorb(self, s: Sense) -> bool:
+        """Real time, behind: learn from tick ``s.tick``'s sample but neither estimate nor gossip
+        it (a newer sense is already queued: estimating a stale tick helps nobody)."""
+        if s.tick <= self.tick:
+            self.ignored += 1
+            return False
+        self._learn(s)
+        self._gossip = None
+        self.skipped += 1
+        return True
+
+    def _learn(self, s: Sense) -> None:
+        self.tick = s.tick
+        self._result = None
+        self.pose = (s.odom.x, s.odom.y, s.odom.theta)
+        self.heading.add(s.compass - s.odom.theta)
+        self.estimator.frame_heading = self.heading.mean
+        self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi))
 
     def _ap_dict(self) -> dict[str, ApEstimate]:
         # 0.1 mm and 4 significant digits of (co)variance: far below the estimator's accuracy,

@@ -8,6 +8,10 @@ job started at sample ``n`` is applied exactly when sample ``n + lag`` has been 
 
 from __future__ import annotations
 
+import math
+import os
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -30,6 +34,10 @@ EstimatorMean = Literal["bayes", "path_loss", "constant"]
 # cell revisited (a robot turning in place) is one draw, not many.
 BAYES_BOUNDS = ((1e-2, 1e4), (0.004, 20.0), (1e-2, 1e3))
 BAYES_STARTS = (Hyper(4.0, 0.01, 4.0), Hyper(4.0, 1.0, 4.0))
+# Real time: a refit's worker CPU spread over at least this many milliseconds per sample (a
+# 25 ms posterior then runs every 17 samples, not every 5), so N agents fit on a small machine.
+REALTIME_REFIT_MS_PER_SAMPLE = 1.5
+REFIT_NICE = 10
 FIRST_FIT_ROUNDS = 2  # alternations of (AP posterior, hyperparameters) on the first fit
 
 
@@ -131,7 +139,8 @@ class RobotEstimator:
     way a refit started at sample ``n`` is applied when sample ``n + apply_lag`` is added (waiting
     for the worker there if needed), so both modes give bit-identical estimates. A real-time agent
     (``deterministic=False``) never waits: it applies a worker's result at the first sample after
-    it is done, which keeps the cycle short but makes the estimates depend on timing.
+    it is done, which keeps the cycle short but makes the estimates depend on timing, and it
+    spaces its refits so the worker stays within ``REALTIME_REFIT_MS_PER_SAMPLE`` of CPU.
     """
 
     def __init__(self, cfg: EstimatorConfig, ap_ids: list[str], seed: int,
@@ -146,8 +155,12 @@ class RobotEstimator:
         self.samples = 0
         self.refits = 0
         self.deterministic = deterministic
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="refit") if background else None
+        self._pool = (ThreadPoolExecutor(1, thread_name_prefix="refit", initializer=_lower_priority)
+                      if background else None)
         self._jobs: dict[str, _Job] = {}
+        self._next_start: dict[str, int] = {}  # real time: the sample a next refit may start at
+        self._hyper_n: dict[str, int] = {}  # the sample of each AP's last hyperparameter refit
+        self.refit_cpu_ms: list[float] = []  # worker CPU of every applied refit
         self.bayes: dict[str, BayesFit] = {}
         self.sample_sets = {a: SampleSet(cfg.max_samples) for a in ap_ids} if cfg.mean == "bayes" else {}
         # set by the caller: the fused channel prior of an AP (asked for only when a refit job
@@ -216,12 +229,20 @@ class RobotEstimator:
                                prev.hyper if prev else gp.hyper,
                                self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
-                               self._rng(ap, n), self.cfg.max_fit_samples,
-                               (n - self.cfg.warmup_samples) % self.cfg.retrain_every == 0)
+                               self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n))
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 
-    def _apply(self, ap: str, result: object) -> None:
+    def _hyper_due(self, ap: str, n: int) -> bool:
+        """Whether the job started at sample ``n`` refits the kernel hyperparameters too."""
+        if n - self._hyper_n.get(ap, -self.cfg.retrain_every) < self.cfg.retrain_every:
+            return False
+        self._hyper_n[ap] = n
+        return True
+
+    def _apply(self, ap: str, timed: object) -> None:
+        result, cpu_ms = timed  # type: ignore[misc]
+        self.refit_cpu_ms.append(cpu_ms)
         if isinstance(result, BayesFit):
             self.bayes[ap] = result
         else:
@@ -238,20 +259,26 @@ class RobotEstimator:
             if job is not None and (due if self.deterministic else job.future.done()):
                 self._apply(ap, job.future.result())  # waits if the worker is late: deterministic
                 del self._jobs[ap]
-        if n < self.cfg.warmup_samples or (n - self.cfg.warmup_samples) % every:
+                # real time: the next job waits until the worker's CPU per sample is in budget
+                spacing = max(every, math.ceil(self.refit_cpu_ms[-1] / REALTIME_REFIT_MS_PER_SAMPLE))
+                # agents that started together would refit together: offset each by its seed
+                self._next_start[ap] = job.start_n + spacing + self._seed % every
+        if n < self.cfg.warmup_samples or (self.deterministic and (n - self.cfg.warmup_samples) % every):
             return
         for ap, gp in self.gps.items():
             if ap in self._jobs or self.positions(ap).shape[0] < 2:
+                continue
+            if not self.deterministic and n < self._next_start.get(ap, 0):
                 continue
             fn, args = self._job(ap, gp, n)
             if self._pool is None:
                 # inline: compute now, but apply at the same sample as a worker's result,
                 # so inline and background runs give identical estimates
                 done: Future[object] = Future()
-                done.set_result(fn(*args))  # type: ignore[operator]
+                done.set_result(_timed(fn, *args))
                 self._jobs[ap] = _Job(n, done)
             else:
-                self._jobs[ap] = _Job(n, self._pool.submit(fn, *args))  # type: ignore[arg-type]
+                self._jobs[ap] = _Job(n, self._pool.submit(_timed, fn, *args))
 
     def locate(self, center: Array | tuple[float, float]) -> dict[str, ApFix]:
         """The AP estimate of every AP: the posterior (bayes), else HGP centred on ``center``."""
@@ -275,6 +302,21 @@ class RobotEstimator:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _lower_priority() -> None:
+    """The refit worker yields the CPU to every agent's cycle (a Linux thread has its own nice)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), REFIT_NICE)
+    except (OSError, AttributeError):  # not Linux, or not permitted: same priority, still correct
+        pass
+
+
+def _timed(fn: Callable[..., object], *args: object) -> tuple[object, float]:
+    """``fn(*args)`` and the CPU milliseconds of the thread that ran it."""
+    t0 = time.thread_time()
+    result = fn(*args)
+    return result, (time.thread_time() - t0) * 1e3
 
 
 def _posterior_fix(p: ApPosterior) -> ApFix:

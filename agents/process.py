@@ -3,27 +3,34 @@
 The process is a thin loop around :class:`agents.core.AgentCore`: zenoh callbacks enqueue raw
 samples, the main thread validates them in :class:`swarm.inbox.Inbox` and drives the core. In
 lockstep the estimate of tick k waits (up to ``peer_deadline_s``) for every live peer's gossip of
-tick k; in real time it uses the newest gossip and reports its age.
+tick k; in real time it uses the newest gossip and reports its age, and when it is behind it
+learns from every queued sample but estimates only the newest tick (counted in ``skipped_ticks``).
 """
 
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from threadpoolctl import threadpool_limits
 
 from agents.core import AgentCore
-from agents.viz import AgentViz
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
-from swarm.messages import Gossip, Sense, encode
-from swarm.proc import Liveliness, install_stop_handlers, write_stats
+from swarm.messages import Sense, encode
+from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, declare_pub, open_session
 
+if TYPE_CHECKING:
+    from agents.viz import AgentViz
+
 log = logging.getLogger("agent")
+GIL_SWITCH_S = 0.001
+BATCH_MAX = 256  # messages taken from the inbox per loop turn
 
 
 @dataclass(frozen=True)
@@ -36,83 +43,123 @@ class AgentOptions:
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
 
 
+class AgentLoop:
+    """The process's state between zenoh and the core: what to publish, what is pending."""
+
+    def __init__(self, core: AgentCore, pubs: dict[str, object], opts: AgentOptions,
+                 viz: AgentViz | None) -> None:
+        self.core = core
+        self.pubs = pubs
+        self.opts = opts
+        self.viz = viz
+        self.pending: int | None = None
+        self.deadline = 0.0
+        self.last_counted_seq = 0
+        self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "deadline_misses": 0, "ticks": 0}
+
+    def put(self, name: str, payload: bytes) -> None:
+        self.pubs[name].put(payload)  # type: ignore[attr-defined]
+        self.stats["sent"] += 1
+
+    def on_messages(self, msgs: list[tuple[str, object]]) -> None:
+        """Gossip first (cheap), then the senses: all in order in lockstep; in real time every
+        sample is learnt but only the newest tick is estimated."""
+        senses = [m for c, m in msgs if c == "sense"]
+        for c, m in msgs:
+            if c == "gossip":
+                self.core.on_gossip(m)  # type: ignore[arg-type]
+        if not self.core.lockstep and len(senses) > 1:
+            senses.sort(key=lambda m: m.tick)  # type: ignore[attr-defined]
+            for old in senses[:-1]:
+                self.core.absorb(old)  # type: ignore[arg-type]
+            senses = senses[-1:]
+        for m in senses:
+            self.on_sense(m)  # type: ignore[arg-type]
+
+    def on_sense(self, msg: Sense) -> None:
+        gossip = self.core.on_sense(msg)
+        if gossip is None:
+            return
+        payload = encode(gossip)
+        self.put("gossip", payload)
+        if gossip.seq > self.last_counted_seq:
+            self.last_counted_seq = gossip.seq
+            self.stats["gossip_bytes"] += len(payload)
+            self.stats["gossip_count"] += 1
+            if self.viz is not None and msg.tick % self.opts.map_every == 0:
+                self.viz.log(msg.tick, self.core)
+        if self.core._result is not None and self.core.tick == msg.tick:
+            self.put("cmd", encode(self.core._result[1]))  # a re-sent tick: re-send cmd
+        else:
+            self.pending, self.deadline = msg.tick, time.monotonic() + self.opts.peer_deadline_s
+
+    def maybe_finish(self, live_agents: set[str], expected: set[str]) -> None:
+        if self.pending is None:
+            return
+        waiting = self.core.waiting_for(self.pending, expected & live_agents) if self.core.lockstep else set()
+        timed_out = time.monotonic() > self.deadline
+        if waiting and not timed_out:
+            return
+        if waiting:
+            self.stats["deadline_misses"] += 1
+            log.warning("tick %d: no gossip from %s before the deadline", self.pending, sorted(waiting))
+        est, cmd = self.core.finish(self.pending)
+        self.put("estimate", encode(est))
+        self.put("cmd", encode(cmd))
+        self.stats["ticks"] += 1
+        self.pending = None
+
+
 def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     # one BLAS thread for the whole process (refit worker included), whoever started it: N agents
     # share the cores, and threaded BLAS in each oversubscribes them
     threadpool_limits(limits=1)
+    # the refit worker hands the GIL back often, so a cycle never waits a whole default 5 ms slice
+    sys.setswitchinterval(GIL_SWITCH_S)
     stop = install_stop_handlers()
     keys = KeySpace(sc.name)
     core = AgentCore(robot, sc, background=opts.background_refit)
     inbox = Inbox(keys)
     expected = set(sc.robots.ids) - {robot}
-    stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "deadline_misses": 0, "ticks": 0}
-    pending: int | None = None
-    last_counted_seq = 0
-    viz = AgentViz(robot, opts.rrd, opts.recording_id) if opts.rrd else None
-    deadline = 0.0
+    viz = None
+    if opts.rrd:
+        from agents.viz import AgentViz  # rerun only where it is used
+
+        viz = AgentViz(robot, opts.rrd, opts.recording_id)
     with open_session(ep) as session:
-        pub_gossip = declare_pub(session, keys.gossip(robot))
-        pub_est = declare_pub(session, keys.estimate(robot))
-        pub_cmd = declare_pub(session, keys.cmd(robot))
+        pubs = {"gossip": declare_pub(session, keys.gossip(robot)),
+                "estimate": declare_pub(session, keys.estimate(robot)),
+                "cmd": declare_pub(session, keys.cmd(robot))}
+        loop = AgentLoop(core, pubs, opts, viz)
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
                 session.declare_subscriber(keys.all_gossip, inbox.callback("gossip"))]
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("agent", robot))
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,
                  sc.agent.gp.mean, sc.agent.gp.kernel)
-        seen_world = False
+        world_left = False
         while not stop.is_set():
             live_agents = alive.alive("agent")
             for role, ident, up in alive.drain_events():
                 if role == "agent" and ident != robot:
                     core.set_alive(ident, up)
                     log.info("peer %s %s", ident, "joined" if up else "left (stale)")
-                if role == "world":
-                    seen_world = seen_world or up
-                    if not up:
-                        log.info("world left: stopping")
-                        stop.set()
+                if role == "world" and not up:
+                    log.info("world left: finishing what is queued, then stopping")
+                    world_left = True
             got = inbox.take(timeout=0.02)
-            if got is not None:
-                channel, msg = got
-                if channel == "sense":
-                    assert isinstance(msg, Sense)
-                    gossip = core.on_sense(msg)
-                    if gossip is not None:
-                        payload = encode(gossip)
-                        pub_gossip.put(payload)
-                        stats["sent"] += 1
-                        if gossip.seq > last_counted_seq:
-                            last_counted_seq = gossip.seq
-                            stats["gossip_bytes"] += len(payload)
-                            stats["gossip_count"] += 1
-                            if viz is not None and msg.tick % opts.map_every == 0:
-                                viz.log(msg.tick, core)
-                        if core._result is not None and core.tick == msg.tick:
-                            pub_cmd.put(encode(core._result[1]))  # a re-sent tick: re-send cmd
-                        else:
-                            pending, deadline = msg.tick, time.monotonic() + opts.peer_deadline_s
-                elif channel == "gossip":
-                    assert isinstance(msg, Gossip)
-                    core.on_gossip(msg)
-            if pending is not None:
-                expect = expected & live_agents if core.lockstep else set()
-                waiting = core.waiting_for(pending, expect) if core.lockstep else set()
-                timed_out = time.monotonic() > deadline
-                if not waiting or timed_out:
-                    if waiting:
-                        stats["deadline_misses"] += 1
-                        log.warning("tick %d: no gossip from %s before the deadline", pending,
-                                    sorted(waiting))
-                    est, cmd = core.finish(pending)
-                    pub_est.put(encode(est))
-                    pub_cmd.put(encode(cmd))
-                    stats["sent"] += 2
-                    stats["ticks"] += 1
-                    pending = None
-        stats.update(received=inbox.received, rejected=inbox.rejected_total, ignored=core.ignored,
-                     refits=core.estimator.refits, samples=core.estimator.samples)
-        stats["cpu_s"] = time.process_time()  # this process's CPU seconds (all threads)
+            msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
+            loop.on_messages(msgs)  # type: ignore[arg-type]
+            loop.maybe_finish(live_agents, expected)
+            if world_left and not msgs and inbox.pending == 0:
+                if loop.pending is not None:
+                    loop.deadline = 0.0  # no more gossip will come for it
+                    loop.maybe_finish(live_agents, expected)
+                break
+        stats = loop.stats | {"received": inbox.received, "rejected": inbox.rejected_total,
+                              "ignored": core.ignored, "skipped_ticks": core.skipped,
+                              "refits": core.estimator.refits, "samples": core.estimator.samples,
+                              **refit_cpu(core.estimator.refit_cpu_ms), **process_usage()}
         write_stats(opts.stats_file, stats)
         log.info("agent %s done: %s", robot, stats)
         token.undeclare()
@@ -123,3 +170,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     if viz is not None:
         viz.close()
     return 0
+
+
+def refit_cpu(ms: list[float]) -> dict[str, float]:
+    """Worker CPU of the refits, for the stats file."""
+    return {"refit_cpu_ms_total": round(sum(ms), 3), "refit_cpu_ms_mean": round(sum(ms) / len(ms), 3) if ms else 0.0}

@@ -4,13 +4,16 @@ Lockstep: publish ``truth`` and every ``sense`` of tick k, then wait until every
 ``cmd`` for tick k arrived (re-sending ``sense`` to the late ones every ``resend_s``), or until
 ``deadline_s`` passes (one miss per missing agent, which then moves with a zero command).
 Realtime: tick every ``dt / speed`` seconds of wall time with each robot's latest command, and
-count overruns. A ``cmd`` that is stale, for an unknown robot, or far beyond the limits is
-rejected and counted, never applied.
+count overruns. Both clocks start only when every agent (and, with ``--wait-logger``, the logger)
+is alive, and end with the end-of-run mark on ``NS/world/end``; with ``--wait-logger`` the world
+then stays up until the logger has drained everything and left. A ``cmd`` that is stale, for an
+unknown robot, or far beyond the limits is rejected and counted, never applied.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from dataclasses import dataclass
 
@@ -18,8 +21,8 @@ from sim_world.core import WorldParams, initial_state, step
 from sim_world.wire import CommandBook, sense_messages, truth_message
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
-from swarm.messages import encode
-from swarm.proc import Liveliness, install_stop_handlers, write_stats
+from swarm.messages import End, encode
+from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, declare_pub, open_session
 
@@ -32,7 +35,17 @@ class WorldOptions:
     resend_s: float = 2.0
     start_timeout_s: float = 60.0
     wait_logger: bool = False
+    logger_drain_s: float = 600.0  # after the end mark, how long to wait for the logger to leave
     stats_file: str | None = None
+
+
+def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: float) -> None:
+    """Stay up (the agents stop when the world leaves) until the logger has drained and left."""
+    t0 = time.monotonic()
+    while alive.alive("logger") and not stop.is_set() and time.monotonic() - t0 < limit_s:
+        time.sleep(0.05)
+    if alive.alive("logger") and not stop.is_set():
+        log.warning("the logger is still draining after %.0f s; leaving", limit_s)
 
 
 def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
@@ -47,6 +60,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     with open_session(ep) as session:
         sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}
         truth_pub = declare_pub(session, keys.truth)
+        end_pub = declare_pub(session, keys.end)
         sub = session.declare_subscriber(keys.all_cmds, inbox.callback("cmd"))
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("world", "w0"))
@@ -66,7 +80,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         time.sleep(0.3)  # let subscriptions declared with the tokens propagate across the mesh
         log.info("all %d agents alive; starting %s (%s)", len(want), sc.name, sc.clock)
         period = sc.dt / sc.speed
-        next_t = time.monotonic()
+        next_t = t_run = time.monotonic()
         for tick in range(sc.ticks):
             if stop.is_set():
                 break
@@ -113,10 +127,14 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             if tick < sc.ticks - 1:
                 state = step(state, book.cmds, p)
             stats["ticks_completed"] = tick + 1
+        stats["wall_s"] = round(time.monotonic() - t_run, 3)  # tick 0 to the last tick
+        end_pub.put(encode(End(v=1, ticks_completed=stats["ticks_completed"])))
+        stats["sent"] += 1
+        if opts.wait_logger:
+            _wait_logger_drained(alive, stop, opts.logger_drain_s)
         stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected,
-                     duplicates=book.duplicates)
+                     duplicates=book.duplicates, **process_usage())
         log.info("done: %s", stats)
-        stats["cpu_s"] = time.process_time()  # this process's CPU seconds (all threads)
         write_stats(opts.stats_file, stats)
         token.undeclare()
         sub.undeclare()

@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--variants", default="ours,paper,path_loss",
                    help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle)")
     b.add_argument("--out", type=Path, default=Path("results"))
+    ev = sub.add_parser("evaluate", help="write summary.json for a run folder and print the table")
+    ev.add_argument("run_dir", type=Path)
+    ev.add_argument("--json", action="store_true", help="print summary.json instead of the table")
     rp = sub.add_parser("replay", help="run the estimator offline over recorded RSSI trajectories")
     rp.add_argument("files", nargs="+", type=Path)
     rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -102,6 +105,14 @@ def dispatch(args: argparse.Namespace) -> int:
         if args.out is not None and args.out.exists() and any(args.out.iterdir()):
             raise InputError(f"--out: expected a new or empty folder, got {str(args.out)!r} (not empty)")
         return run(sc, args.out, viewer=args.viewer, quiet=args.quiet)
+    if cmd == "evaluate":
+        import json
+
+        from swarm.evaluation import format_table, write_summary
+
+        summary = write_summary(args.run_dir)
+        print(json.dumps(summary, indent=2, allow_nan=True) if args.json else format_table(summary))
+        return 0
     if cmd == "bench":
         from swarm.experiments.bench import main as bench_main
 

@@ -8,6 +8,7 @@ reports per-coordinate RMS, i.e. Euclidean / sqrt(2)).
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -15,8 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from swarm.errors import InputError
 from swarm.frames import to_frame
-from swarm.scenario import Scenario
+from swarm.scenario import Scenario, load_scenario
+
+RUN_FILES = ("scenario.yaml", "truth.csv", "estimates.csv", "ap_estimates.csv")
 
 
 def _read(path: Path) -> list[dict[str, str]]:
@@ -133,36 +137,93 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
     }
 
 
+def collect_stats(run: Path) -> dict[str, Any]:
+    """Counters of every process from ``logs/*.stats.json`` (each process writes its own at exit;
+    hand-started processes too, given ``--stats logs/<name>.stats.json``)."""
+    stats: dict[str, Any] = {"messages": {"sent": 0, "received": 0, "rejected": 0}, "deadline_misses": 0,
+                             "overruns": 0, "skipped_ticks": 0, "gossip_bytes": 0, "gossip_count": 0,
+                             "cpu_s": {}, "rss_mb": {}}
+    for f in sorted((run / "logs").glob("*.stats.json")):
+        name = f.name.removesuffix(".stats.json")
+        d = json.loads(f.read_text())
+        if name == "launcher":
+            stats["launcher"] = d
+            continue
+        for k in ("sent", "received", "rejected"):
+            stats["messages"][k] += int(d.get(k, 0))
+        for k in ("deadline_misses", "overruns", "skipped_ticks", "gossip_bytes", "gossip_count"):
+            stats[k] += int(d.get(k, 0))
+        for k in ("cpu_s", "rss_mb"):
+            if k in d:
+                stats[k][name] = float(d[k])
+        if name == "world":
+            stats["world"] = d
+    return stats
+
+
+def summarize(run: Path) -> dict[str, Any]:
+    """``summary.json`` of a run folder, from its files only: ``swarm run`` and ``swarm evaluate``
+    both call this, so they agree exactly."""
+    missing = [f for f in RUN_FILES if not (run / f).exists()]
+    if missing:
+        raise InputError(f"RUN_DIR: expected a run folder with {', '.join(RUN_FILES)}, "
+                         f"got {str(run)!r} without {', '.join(missing)}")
+    sc = load_scenario(run / "scenario.yaml", [])
+    summary = evaluate(run, sc)
+    st = collect_stats(run)
+    wall = st.get("launcher", {}).get("wall_s", st.get("world", {}).get("wall_s", float("nan")))
+    summary.update(
+        gossip_bytes_mean=(st["gossip_bytes"] / st["gossip_count"]) if st["gossip_count"] else float("nan"),
+        messages=st["messages"], deadline_misses=st["deadline_misses"], overruns=st["overruns"],
+        skipped_ticks=st["skipped_ticks"], cpu_s=st["cpu_s"], rss_mb=st["rss_mb"], wall_s=wall,
+    )
+    if "startup_s" in st.get("launcher", {}):
+        summary["startup_s"] = st["launcher"]["startup_s"]  # beyond SPEC: launch to every agent alive
+    return summary
+
+
+def write_summary(run: Path) -> dict[str, Any]:
+    summary = summarize(run)
+    (run / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    return summary
+
+
 def format_table(s: dict[str, Any]) -> str:
-    """The summary table printed at the end of a run."""
-    def f(v: float, unit: str = "") -> str:
+    """The summary table printed at the end of a run (a rich table, rendered to plain text)."""
+    import io
+
+    from rich.console import Console
+    from rich.table import Table
+
+    def f(v: float | None, unit: str = "") -> str:
         return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}{unit}"
 
-    lines = [
-        f"scenario {s['scenario']}  seed {s['seed']}  ticks {s['ticks_completed']}/{s['ticks']}  "
-        f"robots {s['robots']}  wall {s.get('wall_s', float('nan')):.1f} s",
-        "",
-        f"{'metric':<34}{'value':>14}",
-        "-" * 48,
-        f"{'relative RMSE (Euclidean)':<34}{f(s['rel_rmse_m'], ' m'):>14}",
-        f"{'relative RMSE, last 10% of ticks':<34}{f(s['rel_rmse_final_m'], ' m'):>14}",
-        f"{'coverage (triples with estimate)':<34}{f(s['rel_coverage']):>14}",
-    ]
+    t = Table(title=f"scenario {s['scenario']}  seed {s['seed']}  ticks {s['ticks_completed']}/{s['ticks']}  "
+                    f"robots {s['robots']}  wall {s.get('wall_s', float('nan')):.1f} s", title_justify="left")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    t.add_row("relative RMSE (Euclidean)", f(s["rel_rmse_m"], " m"))
+    t.add_row("relative RMSE, last 10% of ticks", f(s["rel_rmse_final_m"], " m"))
+    t.add_row("coverage (triples with estimate)", f(s["rel_coverage"]))
     for r, v in s["rel_rmse_per_robot_m"].items():
-        lines.append(f"{'  relative RMSE seen by ' + r:<34}{f(v, ' m'):>14}")
+        t.add_row(f"  relative RMSE seen by {r}", f(v, " m"))
     for r, v in s["ap_ale_m"].items():
-        lines.append(f"{'  AP error of ' + r + ' (last tick)':<34}{f(v, ' m'):>14}")
-    lines.append(f"{'AP error, mean':<34}{f(s['ap_ale_mean_m'], ' m'):>14}")
-    cov95 = f"{f(s.get('ap_coverage95', float('nan')))} / {f(s.get('rel_coverage95', float('nan')))}"
-    lines.append(f"{'95% ellipse holds truth: AP / rel':<34}{cov95:>14}")
+        t.add_row(f"  AP error of {r} (last tick)", f(v, " m"))
+    t.add_row("AP error, mean", f(s["ap_ale_mean_m"], " m"))
+    t.add_row("95% ellipse holds truth: AP / rel",
+              f"{f(s.get('ap_coverage95'))} / {f(s.get('rel_coverage95'))}")
     for k in ("hgp_ms", "cycle_ms"):
         p = s[k]
-        lines.append(f"{k + ' p50/p95/p99':<34}{f(p['p50'])}/{f(p['p95'])}/{f(p['p99'])}".rstrip())
+        t.add_row(f"{k} p50/p95/p99", f"{f(p['p50'])}/{f(p['p95'])}/{f(p['p99'])}")
     m = s.get("messages", {})
-    lines += [
-        f"{'gossip bytes per message':<34}{f(s.get('gossip_bytes_mean', float('nan'))):>14}",
-        f"{'messages sent/received/rejected':<34}{m.get('sent', 0)}/{m.get('received', 0)}/{m.get('rejected', 0)}",
-        f"{'deadline misses':<34}{s.get('deadline_misses', 0):>14}",
-        f"{'realtime overruns':<34}{s.get('overruns', 0):>14}",
-    ]
-    return "\n".join(lines)
+    t.add_row("gossip bytes per message", f(s.get("gossip_bytes_mean")))
+    t.add_row("messages sent/received/rejected", f"{m.get('sent', 0)}/{m.get('received', 0)}/{m.get('rejected', 0)}")
+    t.add_row("deadline misses", str(s.get("deadline_misses", 0)))
+    t.add_row("realtime overruns / skipped ticks", f"{s.get('overruns', 0)} / {s.get('skipped_ticks', 0)}")
+    rss = s.get("rss_mb") or {}
+    agents = [v for k, v in rss.items() if k.startswith("agent")]
+    if agents:
+        t.add_row("peak RSS per agent, max", f"{max(agents):.0f} MB")
+    buf = io.StringIO()
+    Console(file=buf, width=100, color_system=None, highlight=False).print(t)
+    return buf.getvalue().rstrip()

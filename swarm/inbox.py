@@ -17,7 +17,7 @@ from typing import Any
 
 from swarm.errors import MessageError
 from swarm.keys import KeySpace
-from swarm.messages import Cmd, Estimate, Gossip, Message, Sense, Truth, decode
+from swarm.messages import Cmd, End, Estimate, Gossip, Message, Sense, Truth, decode
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +28,7 @@ CHANNELS: dict[str, tuple[type, str | None]] = {
     "cmd": (Cmd, "cmd"),
     "gossip": (Gossip, "gossip"),
     "estimate": (Estimate, "estimate"),
+    "end": (End, None),
 }
 
 
@@ -114,6 +115,24 @@ class Inbox:
             return None
         msg = self.validate(raw)
         return None if msg is None else (raw.channel, msg)
+
+    def take_ready(self, limit: int) -> list[tuple[str, Message]]:
+        """Up to ``limit`` valid messages already queued, without waiting."""
+        out: list[tuple[str, Message]] = []
+        for _ in range(limit):
+            try:
+                raw = self._q.get_nowait()
+            except queue.Empty:
+                break
+            msg = self.validate(raw)
+            if msg is not None:
+                out.append((raw.channel, msg))
+        return out
+
+    @property
+    def pending(self) -> int:
+        """Raw samples queued, not yet taken."""
+        return self._q.qsize()
 
     @property
     def rejected_total(self) -> int:

@@ -28,6 +28,11 @@ class KeySpace:
     def truth(self) -> str:
         return f"{self.ns}/world/truth"
 
+    @property
+    def end(self) -> str:
+        """The world's end-of-run mark."""
+        return f"{self.ns}/world/end"
+
     def cmd(self, robot: str) -> str:
         return f"{self.ns}/agent/{robot}/cmd"
 

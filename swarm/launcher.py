@@ -9,7 +9,6 @@ the world in peer mode) on the scenario's endpoint -> ``endpoint`` file -> agent
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -24,14 +23,22 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from swarm.errors import MessageError, ProcessFailure
-from swarm.evaluation import evaluate, format_table
+from swarm.errors import InputError, MessageError, ProcessFailure
+from swarm.evaluation import format_table, write_summary
+from swarm.frames import to_frame
 from swarm.keys import KeySpace
 from swarm.messages import Estimate, Truth, decode
+from swarm.proc import Liveliness, write_stats
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, open_session, resolve_port_zero
 
 STOP_GRACE_S = 5.0
+# agents draw their GP maps into the recording up to this many robots (rerun costs each agent
+# about 60 MB and the merge grows with N; the logger's part is always written)
+AGENT_MAPS_MAX_ROBOTS = 10
+PROGRESS_TRUTH_TICKS = 50  # truth kept to score the live estimates, which lag a little
+PLAIN_PROGRESS_S = 5.0
+LOGGER_DRAIN_S = 600.0  # after the world's end: the logger writes whatever it still has queued
 
 
 def child_env() -> dict[str, str]:
@@ -68,9 +75,11 @@ class Child:
 
 @dataclass
 class Progress:
-    """Live view from the launcher's own zenoh session: ticks, rate, live relative error."""
+    """Live numbers from the launcher's own zenoh session: ticks and the live relative error as
+    one observer sees it (one robot's estimates only: the launcher must not load a big swarm)."""
 
     ticks: int
+    observer: str = "r0"
     start: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     truth: dict[int, dict[str, tuple[float, float]]] = field(default_factory=dict)
     tick: int = -1
@@ -87,7 +96,7 @@ class Progress:
                 self.start = {r: (p.x, p.y, p.theta) for r, p in m.robots.items()}
             self.truth[m.tick] = {r: (p.x, p.y) for r, p in m.robots.items()}
             self.tick = max(self.tick, m.tick)
-            for t in [t for t in self.truth if t < m.tick - 50]:
+            for t in [t for t in self.truth if t < m.tick - PROGRESS_TRUTH_TICKS]:
                 del self.truth[t]
 
     def on_estimate(self, sample: Any) -> None:
@@ -99,22 +108,47 @@ class Progress:
             tr, st = self.truth.get(m.tick), self.start.get(m.robot)
             if tr is None or st is None or not m.neighbors:
                 return
-            c, s = math.cos(st[2]), math.sin(st[2])
-            e2 = []
-            for tgt, n in m.neighbors.items():
-                if tgt in tr:
-                    dx, dy = tr[tgt][0] - st[0], tr[tgt][1] - st[1]
-                    e2.append((n.x - (c * dx + s * dy)) ** 2 + (n.y - (-s * dx + c * dy)) ** 2)
+            e2 = [math.dist((n.x, n.y), to_frame(st, *tr[tgt])) ** 2
+                  for tgt, n in m.neighbors.items() if tgt in tr]
             if e2:
                 e = math.sqrt(sum(e2) / len(e2))
                 self.err = e if math.isnan(self.err) else 0.9 * self.err + 0.1 * e
 
-    def line(self, t0: float) -> str:
-        done = self.tick + 1
+
+class ProgressView:
+    """A rich progress bar on a terminal; a plain line every few seconds otherwise (CI logs)."""
+
+    def __init__(self, ticks: int, quiet: bool) -> None:
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.last_print = 0.0
+        self.bar: Any = None
+        if not quiet and self.tty:
+            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+            from rich.progress import Progress as RichProgress
+
+            self.bar = RichProgress(TextColumn("ticks"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                                    TextColumn("{task.fields[info]}"), transient=False)
+            self.task = self.bar.add_task("run", total=ticks, info="")
+
+    def __enter__(self) -> ProgressView:
+        if self.bar is not None:
+            self.bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+    def update(self, p: Progress, t0: float) -> None:
+        done = p.tick + 1
         rate = done / max(time.monotonic() - t0, 1e-6)
-        frac = done / self.ticks
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        return f"[{bar}] {done}/{self.ticks} ticks  {rate:5.1f} ticks/s  live rel. error {self.err:.3f} m"
+        info = f"{rate:5.1f} ticks/s  live rel. error ({p.observer}) {p.err:.3f} m"
+        if self.bar is not None:
+            self.bar.update(self.task, completed=done, info=info)
+        elif not self.quiet and time.monotonic() - self.last_print > PLAIN_PROGRESS_S:
+            self.last_print = time.monotonic()
+            print(f"{done}/{p.ticks} ticks  {info}", file=sys.stderr, flush=True)
 
 
 def _cli(*args: str) -> list[str]:
@@ -132,11 +166,11 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
     else:
         world_net = ["--listen", entry]
     peer_net = ["--connect", entry] + (["--listen", "tcp/127.0.0.1:0"] if mode == "peer" else ["--listen-none"])
+    maps = sc.robots.count <= AGENT_MAPS_MAX_ROBOTS
     for rid in sc.robots.ids:
+        rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id] if maps else []
         kids.append(Child(f"agent-{rid}", _cli("agent", *common, "--robot", rid, *peer_net,
-                                              "--stats", str(logs / f"agent-{rid}.stats.json"),
-                                              "--rrd", str(logs / f"agent-{rid}.rrd"),
-                                              "--recording-id", recording_id),
+                                              "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd),
                           logs / f"agent-{rid}.log"))
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,
                                      "--stats", str(logs / "logger.stats.json"),
@@ -183,20 +217,38 @@ def merge_recordings(out: Path) -> None:
         shutil.copyfile(parts[0], target)
 
 
-def collect_stats(out: Path) -> dict[str, Any]:
-    stats: dict[str, Any] = {"messages": {"sent": 0, "received": 0, "rejected": 0},
-                             "deadline_misses": 0, "overruns": 0, "gossip_bytes": 0, "gossip_count": 0}
-    for f in sorted((out / "logs").glob("*.stats.json")):
-        d = json.loads(f.read_text())
-        for k in ("sent", "received", "rejected"):
-            stats["messages"][k] += int(d.get(k, 0))
-        stats["deadline_misses"] += int(d.get("deadline_misses", 0))
-        stats["overruns"] += int(d.get("overruns", 0))
-        stats["gossip_bytes"] += int(d.get("gossip_bytes", 0))
-        stats["gossip_count"] += int(d.get("gossip_count", 0))
-        if "cpu_s" in d:
-            stats.setdefault("cpu_s", {})[f.name.removesuffix(".stats.json")] = float(d["cpu_s"])
-    return stats
+def _wait_logger(logger: Child, stopping: threading.Event, limit_s: float) -> ProcessFailure | None:
+    """The logger drains everything up to the world's end mark, however slow: wait for it."""
+    assert logger.proc is not None
+    t0 = time.monotonic()
+    while logger.proc.poll() is None:
+        if stopping.is_set():
+            return None
+        if time.monotonic() - t0 > limit_s:
+            return ProcessFailure("logger", f"expected to finish writing within {limit_s:.0f} s of the "
+                                  "world's end, still writing (files are partial)", logger.tail())
+        time.sleep(0.1)
+    if logger.proc.returncode != 0:
+        return ProcessFailure("logger", f"exited with code {logger.proc.returncode}", logger.tail())
+    return None
+
+
+def _supervise(kids: list[Child], world: Child) -> ProcessFailure | None:
+    """A child that died before the world ended, named with its log's tail (None: all well)."""
+    for k in kids:
+        if k.proc is None or k.proc.poll() is None or k is world:
+            continue
+        if k.proc.returncode != 0:
+            return ProcessFailure(k.name, f"exited with code {k.proc.returncode}", k.tail())
+        if k.name.startswith("agent"):
+            # agents leave right after the world finishes: give the world a moment before
+            # calling a clean agent exit premature
+            assert world.proc is not None
+            try:
+                world.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                return ProcessFailure(k.name, "exited before the run ended", k.tail())
+    return None
 
 
 def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool = False) -> int:
@@ -210,6 +262,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     (out / "endpoint").write_text(entry + "\n")
     recording_id = str(uuid.uuid4())
     kids = plan(sc, out, scenario_file, entry, recording_id)
+    world = next(k for k in kids if k.name == "world")
+    logger = next(k for k in kids if k.name == "logger")
     stopping = threading.Event()
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -217,8 +271,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     failure: ProcessFailure | None = None
-    progress = Progress(sc.ticks)
-    tty = sys.stderr.isatty()
+    progress = Progress(sc.ticks, observer=sc.robots.ids[0])
+    startup_s = float("nan")
     try:
         for k in kids:
             k.start()
@@ -227,68 +281,41 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
             subprocess.Popen([rerun, str(out / "logs" / "logger.rrd")], start_new_session=True)
         keys = KeySpace(sc.name)
         watch = Endpoints("client" if sc.network.mode == "client" else "peer", (), (entry,), False)
-        with open_session(watch) as session:
+        with open_session(watch) as session, ProgressView(sc.ticks, quiet) as view:
             subs = [session.declare_subscriber(keys.truth, progress.on_truth),
-                    session.declare_subscriber(keys.all_estimates, progress.on_estimate)]
-            world = next(k for k in kids if k.name == "world")
-            last_print = 0.0
+                    session.declare_subscriber(keys.estimate(progress.observer), progress.on_estimate)]
+            alive = Liveliness(session, keys)
+            want = set(sc.robots.ids)
             while not stopping.is_set():
                 assert world.proc is not None
-                if world.proc.poll() is not None:
-                    break
-                for k in kids:
-                    if k.proc is not None and k.proc.poll() is not None and k.proc.returncode != 0:
-                        failure = ProcessFailure(k.name, f"exited with code {k.proc.returncode}", k.tail())
-                        break
-                    if k.proc is not None and k.proc.poll() is not None and k.name.startswith("agent"):
-                        # agents leave right after the world finishes: give the world a moment
-                        # before calling a clean agent exit premature
-                        try:
-                            world.proc.wait(timeout=2.0)
-                        except subprocess.TimeoutExpired:
-                            failure = ProcessFailure(k.name, "exited before the run ended", k.tail())
-                        break
+                if math.isnan(startup_s) and want <= alive.alive("agent"):
+                    startup_s = time.monotonic() - t_start
+                failure = _supervise(kids, world)
                 if failure or world.proc.poll() is not None:
                     break
-                now = time.monotonic()
-                if not quiet and (tty or now - last_print > 5.0):
-                    sys.stderr.write(("\r" if tty else "") + progress.line(t_start) + ("" if tty else "\n"))
-                    sys.stderr.flush()
-                    last_print = now
+                view.update(progress, t_start)
                 time.sleep(0.1)
-            for s in subs:
-                s.undeclare()
-        if not quiet:
-            sys.stderr.write(("\r" if tty else "") + progress.line(t_start) + "\n")
+            view.update(progress, t_start)
+            for sub in subs:
+                sub.undeclare()
+            alive.close()
         if failure is None and not stopping.is_set():
             assert world.proc is not None
             if world.proc.returncode != 0:
                 failure = ProcessFailure("world", f"exited with code {world.proc.returncode}", world.tail())
             else:
-                logger = next(k for k in kids if k.name == "logger")
-                assert logger.proc is not None
-                try:
-                    logger.proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    pass
+                failure = _wait_logger(logger, stopping, LOGGER_DRAIN_S)
     finally:
         stop_all(kids)
         for s, h in old.items():
             signal.signal(s, h)
     merge_recordings(out)
-    if all((out / f).exists() for f in ("truth.csv", "estimates.csv", "ap_estimates.csv")):
-        summary = evaluate(out, sc)
-    else:  # the logger never got going: nothing to evaluate, and the failure says why
-        summary = {"scenario": sc.name, "seed": sc.seed, "ticks": sc.ticks, "ticks_completed": 0}
-    stats = collect_stats(out)
-    summary.update(
-        gossip_bytes_mean=(stats["gossip_bytes"] / stats["gossip_count"]) if stats["gossip_count"] else float("nan"),
-        messages=stats["messages"], deadline_misses=stats["deadline_misses"],
-        overruns=stats["overruns"],  # beyond SPEC: realtime ticks that took longer than a period
-        cpu_s=stats.get("cpu_s", {}),  # beyond SPEC: CPU seconds per process, for the benchmarks
-        wall_s=round(time.monotonic() - t_start, 3),
-    )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    write_stats(str(out / "logs" / "launcher.stats.json"),
+                {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3)})
+    try:
+        summary = write_summary(out)
+    except InputError:  # the logger never got going: nothing to evaluate, and the failure says why
+        summary = None
     if failure is not None:
         print(f"error: {failure}", file=sys.stderr)
         if failure.log_tail:
@@ -297,6 +324,7 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     if stopping.is_set():
         print(f"interrupted; partial results in {out}", file=sys.stderr)
         return 130
+    assert summary is not None
     print(format_table(summary))
     print(f"\nrun folder: {out}\nrecording:  rerun {out / 'recording.rrd'}")
     return 0

@@ -153,8 +153,15 @@ class Estimate(Versioned):
         return self
 
 
-Message = Sense | Truth | Cmd | Gossip | Estimate
-M = TypeVar("M", Sense, Truth, Cmd, Gossip, Estimate)
+class End(Versioned):
+    """The world's end-of-run mark (``NS/world/end``): published after the last tick's truth and
+    senses, so a subscriber that has it has everything the world sent before it."""
+
+    ticks_completed: Annotated[int, Field(ge=0, lt=2**53)]
+
+
+Message = Sense | Truth | Cmd | Gossip | Estimate | End
+M = TypeVar("M", Sense, Truth, Cmd, Gossip, Estimate, End)
 
 _KIND: dict[str, type[_Msg]] = {
     "sense": Sense,
@@ -162,6 +169,7 @@ _KIND: dict[str, type[_Msg]] = {
     "cmd": Cmd,
     "gossip": Gossip,
     "estimate": Estimate,
+    "end": End,
 }
 
 

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import logging
+import resource
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,12 @@ def install_stop_handlers() -> threading.Event:
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
     return stop
+
+
+def process_usage() -> dict[str, float]:
+    """This process's CPU seconds (all threads) and peak resident memory (MB), for the stats file."""
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
+    return {"cpu_s": time.process_time(), "rss_mb": round(peak_kb / 1024.0, 1)}
 
 
 def write_stats(path: str | None, stats: dict[str, Any]) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from swarm.frames import to_world
+from swarm.frames import frame_to_world
 
 COLORS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
           (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128)]
@@ -62,16 +62,23 @@ def log_static_world(rec: rr.RecordingStream, arena: tuple[tuple[float, float], 
                                                 labels=[name]), static=True)
 
 
-ELLIPSE_POINTS = 48
+ELLIPSE_POINTS = 33  # 32 segments: smooth at any zoom that matters
 
 
-def ellipse95(start: np.ndarray, p: tuple[float, float], cov: np.ndarray) -> list[tuple[float, float]]:
-    """The 95 % ellipse of an estimate ``p`` with covariance ``cov`` (both in the robot's own
-    frame), as a closed polyline in the world frame."""
+def ellipses95(start: np.ndarray, centers: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """The 95 % ellipses of estimates ``centers`` (k, 2) with covariances ``covs`` (k, 2, 2), both
+    in the robot's own frame, as closed polylines in the world frame: (k, ELLIPSE_POINTS, 2)."""
     from swarm.evaluation import CHI2_95_2D
 
-    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
-    axes = vecs * np.sqrt(np.maximum(vals, 0.0) * CHI2_95_2D)
+    covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+    vals, vecs = np.linalg.eigh(covs)
+    axes = vecs * np.sqrt(np.maximum(vals, 0.0) * CHI2_95_2D)[:, None, :]
     t = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
-    pts = np.asarray(p) + (axes @ np.vstack([np.cos(t), np.sin(t)])).T
-    return [to_world(start, (float(a), float(b))) for a, b in pts]
+    circle = np.stack([np.cos(t), np.sin(t)])  # (2, P)
+    pts = centers[:, None, :] + np.einsum("kij,jp->kpi", axes, circle)
+    return frame_to_world(start, pts)
+
+
+def ellipse95(start: np.ndarray, p: tuple[float, float], cov: np.ndarray) -> np.ndarray:
+    """One estimate's 95 % ellipse (see :func:`ellipses95`): (ELLIPSE_POINTS, 2)."""
+    return ellipses95(start, np.asarray(p, dtype=float)[None, :], np.asarray(cov, dtype=float)[None])[0]

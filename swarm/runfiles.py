@@ -7,6 +7,7 @@ Pure (no zenoh, no rerun): the logger process and the in-process simulation
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 from typing import IO, ClassVar
 
@@ -34,6 +35,50 @@ def estimate_rows(m: Estimate) -> dict[str, list[Row]]:
     }
 
 
+# Canonical order (SPEC section 5): by tick, then robot / observer, target, AP.
+SORT_COLUMNS: dict[str, tuple[str, ...]] = {
+    "truth.csv": ("tick", "robot"),
+    "sense.csv": ("tick", "robot", "ap"),
+    "estimates.csv": ("tick", "observer", "target"),
+    "ap_estimates.csv": ("tick", "robot", "ap"),
+    "timing.csv": ("tick", "robot"),
+}
+_DIGITS = re.compile(r"([0-9]+)")
+
+
+def _natural(value: str) -> tuple[object, ...]:
+    """``r2`` before ``r10``; ticks as numbers."""
+    return tuple(int(p) if p.isdigit() else p for p in _DIGITS.split(value))
+
+
+def canonicalize(path: Path) -> int:
+    """Rewrite one run-folder CSV in canonical order, dropping exact duplicate rows (a re-sent
+    message recorded twice); returns the number of data rows."""
+    with path.open(newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        rows = list(reader)
+    if header is None:
+        return 0
+    idx = [header.index(c) for c in SORT_COLUMNS[path.name] if c in header]
+    unique = list(dict.fromkeys(tuple(r) for r in rows))
+    unique.sort(key=lambda r: tuple(_natural(r[i]) for i in idx))
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(unique)
+    tmp.replace(path)
+    return len(unique)
+
+
+def canonicalize_run(out: Path) -> None:
+    """Every CSV of a run folder in canonical order."""
+    for name in SORT_COLUMNS:
+        if (out / name).exists():
+            canonicalize(out / name)
+
+
 class CsvSet:
     """The run's CSV files, opened once, flushed on every tick boundary."""
 
@@ -46,6 +91,7 @@ class CsvSet:
     }
 
     def __init__(self, out: Path) -> None:
+        self.out = out
         self._files: dict[str, IO[str]] = {}
         self.writers = {}
         for name, header in self.HEADERS.items():
@@ -73,5 +119,8 @@ class CsvSet:
             f.flush()
 
     def close(self) -> None:
+        """Close the files and rewrite them in canonical order."""
         for f in self._files.values():
             f.close()
+        for name in self._files:
+            canonicalize(self.out / name)

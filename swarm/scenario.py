@@ -127,6 +127,9 @@ class Metrics(_Frozen):
     warmup_ticks: Annotated[int, Field(ge=0)] = 30
 
 
+PEER_MESH_MAX_ROBOTS = 10  # above: clients through a router by default (see bench load)
+
+
 class Network(_Frozen):
     mode: Literal["peer", "client"] = "peer"
     listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"])
@@ -162,6 +165,20 @@ class Scenario(_Frozen):
     agent: AgentConfig = AgentConfig()
     metrics: Metrics = Metrics()
     network: Network = Network()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _topology(cls, data: object) -> object:
+        """``network.mode`` left out: a peer mesh up to ``PEER_MESH_MAX_ROBOTS`` robots, clients
+        through a router above (a mesh of N processes keeps N(N-1)/2 links)."""
+        if not isinstance(data, dict):
+            return data
+        net, robots = data.get("network", {}), data.get("robots", {})
+        if isinstance(net, dict) and "mode" not in net and isinstance(robots, dict):
+            count = robots.get("count", Robots.model_fields["count"].default)
+            if isinstance(count, int) and count > PEER_MESH_MAX_ROBOTS:
+                return {**data, "network": {**net, "mode": "client"}}
+        return data
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:

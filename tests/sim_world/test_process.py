@@ -173,7 +173,7 @@ def test_world_lockstep_over_loopback(tmp_path: Path) -> None:
             assert stats["rejected"] == 6, stats
             assert stats["deadline_misses"] == 1, stats
             assert stats["duplicates"] == 1, stats
-            assert stats["sent"] == 5 * 3
+            assert stats["sent"] == 5 * 3 + 1  # truth and two senses a tick, then the end mark
             assert sorted(c.seen) == [0, 1, 2, 3, 4]
 
 

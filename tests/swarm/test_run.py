@@ -148,10 +148,10 @@ def test_recording_has_expected_entities(short_run: Path) -> None:
     schema = str(reader.store().schema())
     paths = set(re.findall(r"Entity path: (\S+)", schema))
     for expected in ["/world/arena", "/world/ap/ap0", "/world/robots/r0/pose", "/world/robots/r1/ap_estimate/ap0",
-                     "/world/robots/r0/sees/r1", "/metrics/rel_error/r0-r1", "/metrics/ap_error/r2/ap0",
+                     "/world/robots/r0/sees", "/metrics/rel_error/r0", "/metrics/ap_error/r2/ap0",
                      "/timing/hgp_ms/r0", "/timing/cycle_ms/r2", "/events", "/agents/r0/ap0/posterior",
                      "/agents/r1/ap0/levels", "/agents/r0/ap0/ellipse",
-                     "/world/robots/r1/ap_estimate/ap0/ellipse", "/world/robots/r0/sees/r1/ellipse"]:
+                     "/world/robots/r1/ap_estimate/ap0/ellipse", "/world/robots/r0/sees/ellipses"]:
         assert expected in paths, expected
 
 
