@@ -18,7 +18,7 @@ from agents.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
 from agents.channel import fused_prior
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
-from agents.relative import FrameView, locate_neighbor
+from agents.relative import FrameView, locate_neighbors
 from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing, sym2
 from swarm.scenario import Scenario
 
@@ -89,6 +89,7 @@ class AgentCore:
         self._hgp_ms = 0.0
         self._gossip: Gossip | None = None
         self._result: tuple[Estimate, Cmd] | None = None
+        self._wire_cache: dict[str, tuple[ApFix, ApEstimate, ChannelSummary | None]] = {}
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
 
@@ -134,22 +135,30 @@ class AgentCore:
     def _ap_dict(self) -> dict[str, ApEstimate]:
         # 0.1 mm and 4 significant digits of (co)variance: far below the estimator's accuracy,
         # and it keeps a one-AP gossip under 300 bytes
-        return {a: ApEstimate(x=round(f.x, 4), y=round(f.y, 4), var=_sig(f.var),
-                              cov=_psd_round(f.cov) if f.cov is not None else None)
-                for a, f in self.fixes.items() if f.ready}
+        return {a: self._rounded(a, f)[0] for a, f in self.fixes.items() if f.ready}
 
     def _channel_dict(self) -> dict[str, ChannelSummary] | None:
         """This robot's own evidence about each AP's channel (never the fused prior)."""
-        out = {}
-        for a, f in self.fixes.items():
-            # a Gaussian summary of the channel is honest only once the AP is roughly located:
-            # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian
-            if f.ready and f.posterior is not None and f.posterior.var < CHANNEL_SHARE_MAX_VAR:
-                own = f.posterior.own_beta
-                info = np.linalg.inv(own.cov)
-                out[a] = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),
-                                        info=_psd_round((info[0, 0], info[0, 1], info[1, 1])))
+        out = {a: c for a, f in self.fixes.items() if f.ready and (c := self._rounded(a, f)[1]) is not None}
         return out or None
+
+    def _rounded(self, ap: str, f: ApFix) -> tuple[ApEstimate, ChannelSummary | None]:
+        """The wire form of one AP fix, computed once per fix (a fix changes only at a refit)."""
+        hit = self._wire_cache.get(ap)
+        if hit is not None and hit[0] is f:
+            return hit[1], hit[2]
+        est = ApEstimate(x=round(f.x, 4), y=round(f.y, 4), var=_sig(f.var),
+                         cov=_psd_round(f.cov) if f.cov is not None else None)
+        channel = None
+        # a Gaussian summary of the channel is honest only once the AP is roughly located:
+        # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian
+        if f.posterior is not None and f.posterior.var < CHANNEL_SHARE_MAX_VAR:
+            own = f.posterior.own_beta
+            info = np.linalg.inv(own.cov)
+            channel = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),
+                                     info=_psd_round((info[0, 0], info[0, 1], info[1, 1])))
+        self._wire_cache[ap] = (f, est, channel)
+        return est, channel
 
     def _channel_prior(self, ap: str) -> Gaussian2:
         """The base prior times every peer's latest own-evidence summary for ``ap``."""
@@ -193,6 +202,8 @@ class AgentCore:
     def _peer_gossip(self, tick: int, peer: PeerState) -> Gossip | None:
         if self.lockstep and tick in peer.by_tick:
             return peer.by_tick[tick]
+        if peer.latest is not None and peer.latest.tick <= tick:
+            return peer.latest  # real time: the newest (gossip arrives in tick order)
         older = [t for t in peer.by_tick if t <= tick]
         return peer.by_tick[max(older)] if older else None
 
@@ -203,17 +214,14 @@ class AgentCore:
             return self._result
         me = FrameView({a: ((f.x, f.y), f.cov2) for a, f in self.fixes.items() if f.ready},
                        self.pose[:2], self.heading.mean, self.heading.var)
-        neighbors: dict[str, Neighbor] = {}
-        for rid in sorted(self.peers):
-            g = self._peer_gossip(tick, self.peers[rid])
-            if g is None or not me.ap:
-                continue
-            view = FrameView({a: ((e.x, e.y), np.array(e.cov_matrix())) for a, e in g.ap.items()},
-                             (g.pose.x, g.pose.y), g.frame_heading)
-            fix = locate_neighbor(me, view)
-            if fix is not None:
-                neighbors[rid] = Neighbor(x=fix.position[0], y=fix.position[1], cov=fix.cov,
-                                          age_ticks=max(0, tick - g.tick))
+        gossip = {rid: g for rid in sorted(self.peers, key=_robot_index)
+                  if (g := self._peer_gossip(tick, self.peers[rid])) is not None}
+        views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
+                                (g.pose.x, g.pose.y), g.frame_heading) for rid, g in gossip.items()}
+        fixes = locate_neighbors(me, views) if me.ap else {}
+        neighbors = {rid: Neighbor(x=f.position[0], y=f.position[1], cov=f.cov,
+                                   age_ticks=max(0, tick - gossip[rid].tick))
+                     for rid in sorted(fixes) if (f := fixes[rid])}
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3
         est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
@@ -244,6 +252,10 @@ class AgentCore:
 
     def close(self) -> None:
         self.estimator.close()
+
+
+def _robot_index(rid: str) -> int:
+    return int(rid[1:])
 
 
 def _sig(v: float) -> float:

@@ -36,8 +36,8 @@ BAYES_BOUNDS = ((1e-2, 1e4), (0.004, 20.0), (1e-2, 1e3))
 BAYES_STARTS = (Hyper(4.0, 0.01, 4.0), Hyper(4.0, 1.0, 4.0))
 # Real time: a refit's worker CPU spread over at least this many milliseconds per sample (a
 # 25 ms posterior then runs every 17 samples, not every 5), so N agents fit on a small machine.
-REALTIME_REFIT_MS_PER_SAMPLE = 1.5
-REFIT_NICE = 10
+REALTIME_REFIT_MS_PER_SAMPLE = 1.0
+REFIT_NICE = 0
 FIRST_FIT_ROUNDS = 2  # alternations of (AP posterior, hyperparameters) on the first fit
 
 
@@ -161,6 +161,7 @@ class RobotEstimator:
         self._next_start: dict[str, int] = {}  # real time: the sample a next refit may start at
         self._hyper_n: dict[str, int] = {}  # the sample of each AP's last hyperparameter refit
         self.refit_cpu_ms: list[float] = []  # worker CPU of every applied refit
+        self._fixes: dict[str, ApFix] = {}
         self.bayes: dict[str, BayesFit] = {}
         self.sample_sets = {a: SampleSet(cfg.max_samples) for a in ap_ids} if cfg.mean == "bayes" else {}
         # set by the caller: the fused channel prior of an AP (asked for only when a refit job
@@ -285,7 +286,7 @@ class RobotEstimator:
         if not self.ready:
             return {a: NOT_READY for a in self.ap_ids}
         if self.is_bayes:
-            return {ap: _posterior_fix(fit.posterior) for ap, fit in self.bayes.items()}
+            return {ap: self._fix_of(ap, fit.posterior) for ap, fit in self.bayes.items()}
         out = {}
         for ap, gp in self.gps.items():
             # the paper centres level 1 on the robot; with a path-loss mean we centre it on the
@@ -298,6 +299,13 @@ class RobotEstimator:
                 var = max(var, min(gp.mean_fn.source_var, 100.0))
             out[ap] = ApFix(True, est.position[0], est.position[1], float(var), est)
         return out
+
+    def _fix_of(self, ap: str, post: ApPosterior) -> ApFix:
+        """The same fix object until the posterior changes (callers cache on it)."""
+        hit = self._fixes.get(ap)
+        if hit is None or hit.posterior is not post:
+            hit = self._fixes[ap] = _posterior_fix(post)
+        return hit
 
     def close(self) -> None:
         if self._pool is not None:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -23,7 +25,7 @@ from swarm.keys import KeySpace
 from swarm.messages import Sense, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
-from swarm.transport import Endpoints, declare_pub, open_session
+from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session
 
 if TYPE_CHECKING:
     from agents.viz import AgentViz
@@ -31,6 +33,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("agent")
 GIL_SWITCH_S = 0.001
 BATCH_MAX = 256  # messages taken from the inbox per loop turn
+LOCKSTEP_POLL_S = 0.001
+IDLE_POLL_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,22 @@ class AgentOptions:
     rrd: str | None = None
     recording_id: str | None = None
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
+
+
+class CpuParts:
+    """Main-thread CPU per part of the cycle, accumulated (ms): the live counterpart of
+    ``swarm bench core``'s parts."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, part: str) -> Iterator[None]:
+        t0 = time.thread_time()
+        try:
+            yield
+        finally:
+            self.ms[part] = self.ms.get(part, 0.0) + (time.thread_time() - t0) * 1e3
 
 
 class AgentLoop:
@@ -55,41 +75,52 @@ class AgentLoop:
         self.pending: int | None = None
         self.deadline = 0.0
         self.last_counted_seq = 0
+        self.cpu_at_first_sense: float | None = None  # start-up (imports, session) excluded
+        self.main_cpu_at_first_sense = 0.0
+        self.cpu = CpuParts()
         self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "deadline_misses": 0, "ticks": 0}
 
-    def put(self, name: str, payload: bytes) -> None:
-        self.pubs[name].put(payload)  # type: ignore[attr-defined]
+    def put(self, name: str, msg: object) -> int:
+        with self.cpu("publish"):
+            payload = encode(msg)  # type: ignore[arg-type]
+            self.pubs[name].put(payload)  # type: ignore[attr-defined]
         self.stats["sent"] += 1
+        return len(payload)
 
     def on_messages(self, msgs: list[tuple[str, object]]) -> None:
         """Gossip first (cheap), then the senses: all in order in lockstep; in real time every
         sample is learnt but only the newest tick is estimated."""
         senses = [m for c, m in msgs if c == "sense"]
-        for c, m in msgs:
-            if c == "gossip":
-                self.core.on_gossip(m)  # type: ignore[arg-type]
+        with self.cpu("gossip_in"):
+            for c, m in msgs:
+                if c == "gossip":
+                    self.core.on_gossip(m)  # type: ignore[arg-type]
         if not self.core.lockstep and len(senses) > 1:
             senses.sort(key=lambda m: m.tick)  # type: ignore[attr-defined]
-            for old in senses[:-1]:
-                self.core.absorb(old)  # type: ignore[arg-type]
+            with self.cpu("sense"):
+                for old in senses[:-1]:
+                    self.core.absorb(old)  # type: ignore[arg-type]
             senses = senses[-1:]
         for m in senses:
             self.on_sense(m)  # type: ignore[arg-type]
 
     def on_sense(self, msg: Sense) -> None:
-        gossip = self.core.on_sense(msg)
+        if self.cpu_at_first_sense is None:
+            self.cpu_at_first_sense = time.process_time()
+            self.main_cpu_at_first_sense = time.thread_time()
+        with self.cpu("sense"):
+            gossip = self.core.on_sense(msg)
         if gossip is None:
             return
-        payload = encode(gossip)
-        self.put("gossip", payload)
+        size = self.put("gossip", gossip)
         if gossip.seq > self.last_counted_seq:
             self.last_counted_seq = gossip.seq
-            self.stats["gossip_bytes"] += len(payload)
+            self.stats["gossip_bytes"] += size
             self.stats["gossip_count"] += 1
             if self.viz is not None and msg.tick % self.opts.map_every == 0:
                 self.viz.log(msg.tick, self.core)
         if self.core._result is not None and self.core.tick == msg.tick:
-            self.put("cmd", encode(self.core._result[1]))  # a re-sent tick: re-send cmd
+            self.put("cmd", self.core._result[1])  # a re-sent tick: re-send cmd
         else:
             self.pending, self.deadline = msg.tick, time.monotonic() + self.opts.peer_deadline_s
 
@@ -103,9 +134,10 @@ class AgentLoop:
         if waiting:
             self.stats["deadline_misses"] += 1
             log.warning("tick %d: no gossip from %s before the deadline", self.pending, sorted(waiting))
-        est, cmd = self.core.finish(self.pending)
-        self.put("estimate", encode(est))
-        self.put("cmd", encode(cmd))
+        with self.cpu("finish"):
+            est, cmd = self.core.finish(self.pending)
+        self.put("estimate", est)
+        self.put("cmd", cmd)
         self.stats["ticks"] += 1
         self.pending = None
 
@@ -131,8 +163,10 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 "estimate": declare_pub(session, keys.estimate(robot)),
                 "cmd": declare_pub(session, keys.cmd(robot))}
         loop = AgentLoop(core, pubs, opts, viz)
+        # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
-                session.declare_subscriber(keys.all_gossip, inbox.callback("gossip"))]
+                declare_pulled(session, keys.all_gossip)]
+        inbox.pull("gossip", subs[1])
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("agent", robot))
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,
@@ -147,8 +181,10 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 if role == "world" and not up:
                     log.info("world left: finishing what is queued, then stopping")
                     world_left = True
-            got = inbox.take(timeout=0.02)
-            msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
+            # lockstep, waiting for the peers' gossip of a tick: poll it briskly
+            got = inbox.take(timeout=LOCKSTEP_POLL_S if loop.pending is not None else IDLE_POLL_S)
+            with loop.cpu("receive"):
+                msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
             loop.on_messages(msgs)  # type: ignore[arg-type]
             loop.maybe_finish(live_agents, expected)
             if world_left and not msgs and inbox.pending == 0:
@@ -156,10 +192,14 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                     loop.deadline = 0.0  # no more gossip will come for it
                     loop.maybe_finish(live_agents, expected)
                 break
-        stats = loop.stats | {"received": inbox.received, "rejected": inbox.rejected_total,
-                              "ignored": core.ignored, "skipped_ticks": core.skipped,
+        run_cpu = time.process_time() - (loop.cpu_at_first_sense or time.process_time())
+        main_cpu = time.thread_time() - loop.main_cpu_at_first_sense if loop.cpu_at_first_sense else 0.0
+        stats = loop.stats | {"cpu_run_s": round(run_cpu, 4), "cpu_run_main_s": round(main_cpu, 4),
+                              "received": inbox.received,
+                              "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
-                              **refit_cpu(core.estimator.refit_cpu_ms), **process_usage()}
+                              **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
+                              "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
         write_stats(opts.stats_file, stats)
         log.info("agent %s done: %s", robot, stats)
         token.undeclare()

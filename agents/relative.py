@@ -25,14 +25,16 @@ from swarm.errors import EstimationError
 Array = NDArray[np.float64]
 
 
-def rot(phi: float) -> Array:
+def rot(phi: float | Array) -> Array:
+    """R(phi), shape ``phi.shape + (2, 2)``."""
     c, s = np.cos(phi), np.sin(phi)
-    return np.array([[c, -s], [s, c]])
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
-def drot(phi: float) -> Array:
+def drot(phi: float | Array) -> Array:
+    """dR/dphi, shape ``phi.shape + (2, 2)``."""
     c, s = np.cos(phi), np.sin(phi)
-    return np.array([[-s, -c], [c, -s]])
+    return np.stack([np.stack([-s, -c], -1), np.stack([c, -s], -1)], -2)
 
 
 @dataclass(frozen=True)
@@ -52,51 +54,71 @@ class RelativeFix:
     aps_used: tuple[str, ...]
 
 
-def relative_position(a_i: Array, S_i: Array | float, a_j: Array, S_j: Array | float, p_j: Array,
-                      psi_i: float, psi_j: float, heading_var: float = 0.0) -> tuple[Array, Array]:
-    """Eq. 11 for one AP; returns ``(p_i^j, Sigma)`` with ``Sigma`` of shape (2, 2).
+def _cov2(S: Array | float, shape: tuple[int, ...]) -> Array:
+    S = np.asarray(S, float)
+    return np.broadcast_to(S * np.eye(2) if S.ndim == 0 else S, (*shape, 2, 2))
 
-    ``S_i``, ``S_j``: the AP covariances (2x2, or a scalar per-axis variance)."""
-    phi = psi_j - psi_i
+
+def relative_position(a_i: Array, S_i: Array | float, a_j: Array, S_j: Array | float, p_j: Array,
+                      psi_i: float, psi_j: float | Array, heading_var: float | Array = 0.0) -> tuple[Array, Array]:
+    """Eq. 11 for one AP; returns ``(p_i^j, Sigma)``, Sigma of shape (..., 2, 2).
+
+    Vectorized over peers: ``a_j``, ``p_j`` of shape (K, 2), ``S_j`` (K, 2, 2), ``psi_j`` and
+    ``heading_var`` (K,) give K estimates at once. ``S_i``, ``S_j``: the AP covariances (2x2, or a
+    scalar per-axis variance)."""
     v = np.asarray(p_j, float) - np.asarray(a_j, float)
-    R = rot(phi)
-    p = np.asarray(a_i, float) + R @ v
-    J = drot(phi) @ v
-    S_i = S_i * np.eye(2) if np.isscalar(S_i) else np.asarray(S_i, float)
-    S_j = S_j * np.eye(2) if np.isscalar(S_j) else np.asarray(S_j, float)
-    cov = S_i + R @ S_j @ R.T + heading_var * np.outer(J, J)
-    return p, 0.5 * (cov + cov.T)
+    phi = np.asarray(psi_j, float) - psi_i
+    lead = v.shape[:-1]
+    phi = np.broadcast_to(phi, lead)
+    R, dR = rot(phi), drot(phi)
+    p = np.asarray(a_i, float) + np.einsum("...ij,...j->...i", R, v)
+    J = np.einsum("...ij,...j->...i", dR, v)
+    hv = np.broadcast_to(np.asarray(heading_var, float), lead)
+    cov = (_cov2(S_i, lead) + R @ _cov2(S_j, lead) @ np.swapaxes(R, -1, -2)
+           + hv[..., None, None] * (J[..., :, None] * J[..., None, :]))
+    return p, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
 def fuse(estimates: list[tuple[Array, Array]]) -> tuple[Array, Array]:
-    """Inverse-covariance weighted fusion of ``[(p, Sigma), ...]``."""
+    """Inverse-covariance weighted fusion of ``[(p, Sigma), ...]`` (each may carry a leading peer axis)."""
     if not estimates:
         raise EstimationError("fuse: expected at least one estimate, got none")
     if len(estimates) == 1:
         return estimates[0]
-    info = np.zeros((2, 2))
-    vec = np.zeros(2)
-    for p, S in estimates:
-        Si = np.linalg.inv(S + 1e-12 * np.eye(2))
-        info += Si
-        vec += Si @ p
+    infos = [np.linalg.inv(S + 1e-12 * np.eye(2)) for _, S in estimates]
+    info = sum(infos)
+    vec = sum(np.einsum("...ij,...j->...i", Si, p) for Si, (p, _) in zip(infos, estimates, strict=True))
     P = np.linalg.inv(info)
-    return P @ vec, 0.5 * (P + P.T)
+    return np.einsum("...ij,...j->...i", P, vec), 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def locate_neighbors(me: FrameView, peers: dict[str, FrameView]) -> dict[str, RelativeFix]:
+    """Every peer's position in my frame at once (peers grouped by the APs they share with me);
+    peers sharing no AP are left out."""
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for rid, peer in peers.items():
+        common = tuple(sorted(set(me.ap) & set(peer.ap)))
+        if common:
+            groups.setdefault(common, []).append(rid)
+    out: dict[str, RelativeFix] = {}
+    for common, rids in groups.items():
+        pos = np.array([peers[r].position for r in rids], float)
+        psi = np.array([peers[r].frame_heading for r in rids])
+        hv = me.heading_var + np.array([peers[r].heading_var for r in rids])
+        per_ap = []
+        for ap in common:
+            a_i, S_i = me.ap[ap]
+            a_j = np.array([peers[r].ap[ap][0] for r in rids], float)
+            S_j = np.array([peers[r].ap[ap][1] for r in rids], float)
+            per_ap.append(relative_position(np.asarray(a_i, float), S_i, a_j, S_j, pos, me.frame_heading, psi, hv))
+        p, S = fuse(per_ap)
+        for k, rid in enumerate(rids):
+            out[rid] = RelativeFix((float(p[k, 0]), float(p[k, 1])),
+                                   ((float(S[k, 0, 0]), float(S[k, 0, 1])), (float(S[k, 1, 0]), float(S[k, 1, 1]))),
+                                   common)
+    return out
 
 
 def locate_neighbor(me: FrameView, peer: FrameView) -> RelativeFix | None:
     """The peer's position in my frame from every AP we both estimate; None if we share none."""
-    common = sorted(set(me.ap) & set(peer.ap))
-    if not common:
-        return None
-    per_ap = []
-    for ap in common:
-        a_i, S_i = me.ap[ap]
-        a_j, S_j = peer.ap[ap]
-        per_ap.append(relative_position(np.array(a_i), S_i, np.array(a_j), S_j,
-                                        np.array(peer.position), me.frame_heading,
-                                        peer.frame_heading, me.heading_var + peer.heading_var))
-    p, S = fuse(per_ap)
-    return RelativeFix((float(p[0]), float(p[1])),
-                       ((float(S[0, 0]), float(S[0, 1])), (float(S[1, 0]), float(S[1, 1]))),
-                       tuple(common))
+    return locate_neighbors(me, {"peer": peer}).get("peer")

@@ -129,7 +129,7 @@ def dispatch(args: argparse.Namespace) -> int:
     if cmd == "router":
         from swarm.router import main as router_main
 
-        return router_main(sc, ep)
+        return router_main(sc, ep, args.stats)
     if cmd == "world":
         from sim_world.process import WorldOptions
         from sim_world.process import main as world_main

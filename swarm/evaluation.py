@@ -146,6 +146,9 @@ def collect_stats(run: Path) -> dict[str, Any]:
     for f in sorted((run / "logs").glob("*.stats.json")):
         name = f.name.removesuffix(".stats.json")
         d = json.loads(f.read_text())
+        for k in ("cpu_s", "rss_mb"):
+            if k in d:
+                stats[k][name] = float(d[k])
         if name == "launcher":
             stats["launcher"] = d
             continue
@@ -153,9 +156,6 @@ def collect_stats(run: Path) -> dict[str, Any]:
             stats["messages"][k] += int(d.get(k, 0))
         for k in ("deadline_misses", "overruns", "skipped_ticks", "gossip_bytes", "gossip_count"):
             stats[k] += int(d.get(k, 0))
-        for k in ("cpu_s", "rss_mb"):
-            if k in d:
-                stats[k][name] = float(d[k])
         if name == "world":
             stats["world"] = d
     return stats

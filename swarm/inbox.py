@@ -73,6 +73,7 @@ class Inbox:
         self.received = 0
         self.rejected: Counter[str] = Counter()
         self._warn = RateLimitedLog(log)
+        self._pulls: list[tuple[str, Any]] = []
 
     def callback(self, channel: str):
         """A zenoh subscriber callback that only enqueues (never blocks zenoh's thread long)."""
@@ -116,14 +117,28 @@ class Inbox:
         msg = self.validate(raw)
         return None if msg is None else (raw.channel, msg)
 
+    def pull(self, channel: str, subscriber: Any) -> None:
+        """Also read ``channel`` from a subscriber declared with a zenoh FIFO handler: its samples
+        wait in zenoh until :meth:`take_ready` pulls them, with no Python thread woken per sample
+        (a callback costs two thread switches a message, which a busy 2-core machine feels)."""
+        self._pulls.append((channel, subscriber))
+
     def take_ready(self, limit: int) -> list[tuple[str, Message]]:
-        """Up to ``limit`` valid messages already queued, without waiting."""
-        out: list[tuple[str, Message]] = []
+        """Up to ``limit`` valid messages already queued or pulled, without waiting."""
+        raws: list[Raw] = []
         for _ in range(limit):
             try:
-                raw = self._q.get_nowait()
+                raws.append(self._q.get_nowait())
             except queue.Empty:
                 break
+        for channel, sub in self._pulls:
+            while len(raws) < limit:
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                raws.append(Raw(channel, str(sample.key_expr), sample.payload.to_bytes()))
+        out: list[tuple[str, Message]] = []
+        for raw in raws:
             msg = self.validate(raw)
             if msg is not None:
                 out.append((raw.channel, msg))

@@ -28,14 +28,14 @@ from swarm.evaluation import format_table, write_summary
 from swarm.frames import to_frame
 from swarm.keys import KeySpace
 from swarm.messages import Estimate, Truth, decode
-from swarm.proc import Liveliness, write_stats
+from swarm.proc import Liveliness, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, open_session, resolve_port_zero
 
 STOP_GRACE_S = 5.0
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
-# about 60 MB and the merge grows with N; the logger's part is always written)
-AGENT_MAPS_MAX_ROBOTS = 10
+# about 60 MB and 0.1 ms of CPU a tick; the logger's part is always written)
+AGENT_MAPS_MAX_ROBOTS = 5
 PROGRESS_TRUTH_TICKS = 50  # truth kept to score the live estimates, which lag a little
 PLAIN_PROGRESS_S = 5.0
 LOGGER_DRAIN_S = 600.0  # after the world's end: the logger writes whatever it still has queued
@@ -161,7 +161,8 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
     common = [str(scenario_file), "--mode", mode]
     kids: list[Child] = []
     if mode == "client":
-        kids.append(Child("router", _cli("router", str(scenario_file), "--listen", entry), logs / "router.log"))
+        kids.append(Child("router", _cli("router", str(scenario_file), "--listen", entry,
+                                         "--stats", str(logs / "router.stats.json")), logs / "router.log"))
         world_net = ["--connect", entry, "--listen-none"]
     else:
         world_net = ["--listen", entry]
@@ -311,7 +312,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
             signal.signal(s, h)
     merge_recordings(out)
     write_stats(str(out / "logs" / "launcher.stats.json"),
-                {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3)})
+                {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3),
+                 **process_usage()})
     try:
         summary = write_summary(out)
     except InputError:  # the logger never got going: nothing to evaluate, and the failure says why

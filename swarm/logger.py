@@ -28,9 +28,11 @@ from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_s
 from swarm.recording import color, ellipse95, ellipses95, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
-from swarm.transport import Endpoints, open_session
+from swarm.transport import Endpoints, declare_pulled, open_session
 
 log = logging.getLogger("logger")
+PULL_BATCH = 2000  # messages taken per turn
+PULL_IDLE_S = 0.01  # nothing queued: look again after this
 VIS_ROBOTS_PER_TICK = 3
 PATH_EVERY_TICKS = 5
 ELLIPSE_EVERY_TICKS = 3  # neighbours' 95 % ellipses: N(N-1) polylines a tick would swamp the file
@@ -181,10 +183,14 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     last_msg = time.monotonic()
     try:
         with open_session(ep) as session:
-            subs = [session.declare_subscriber(keys.truth, inbox.callback("truth")),
-                    session.declare_subscriber(f"{keys.ns}/world/*/sense", inbox.callback("sense")),
-                    session.declare_subscriber(keys.end, inbox.callback("end")),
-                    session.declare_subscriber(keys.all_estimates, inbox.callback("estimate"))]
+            # everything waits in zenoh's FIFOs and is pulled in batches: no thread woken per
+            # message (a big swarm sends the logger thousands a second)
+            pulled = {"truth": keys.truth, "sense": f"{keys.ns}/world/*/sense", "end": keys.end,
+                      "estimate": keys.all_estimates}
+            subs = []
+            for channel, key in pulled.items():
+                subs.append(declare_pulled(session, key))
+                inbox.pull(channel, subs[-1])
             alive = Liveliness(session, keys)
             token = session.liveliness().declare_token(keys.alive("logger", "l0"))
             log.info("logger up, writing %s", out)
@@ -194,13 +200,13 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                         rec.log("events", rr.TextLog(f"{role} {ident} {'joined' if up else 'left'}"))
                     if role == "world":
                         world_gone_at = None if up else time.monotonic()
-                got = inbox.take(timeout=0.05)
-                if got is not None:
+                got = inbox.take_ready(PULL_BATCH)
+                for channel, msg in got:
+                    handlers[channel](msg)  # type: ignore[operator]
+                if got:
                     last_msg = time.monotonic()
-                    handlers[got[0]](got[1])  # type: ignore[operator]
                     continue
-                if inbox.pending:
-                    continue  # a rejected message: more may be queued
+                stop.wait(PULL_IDLE_S)
                 quiet = time.monotonic() - last_msg
                 if recorder.end is not None and (not recorder.waiting_for(alive.alive("agent"))
                                                  and quiet > opts.quiet_s):

@@ -5,18 +5,19 @@ from __future__ import annotations
 import logging
 
 from swarm.keys import KeySpace
-from swarm.proc import install_stop_handlers
+from swarm.proc import install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, open_session
 
 log = logging.getLogger("router")
 
 
-def main(sc: Scenario, ep: Endpoints) -> int:
+def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     stop = install_stop_handlers()
     with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file)) as s:
         token = s.liveliness().declare_token(KeySpace(sc.name).alive("router", "z0"))
         log.info("router listening on %s", list(ep.listen))
         stop.wait()
         token.undeclare()
+    write_stats(stats_file, process_usage())
     return 0

@@ -108,6 +108,15 @@ def resolve_port_zero(locators: list[str] | tuple[str, ...]) -> list[str]:
     return out
 
 
+FIFO_CAPACITY = 100_000  # samples a pulled subscriber holds; full, zenoh waits (nothing is dropped)
+
+
+def declare_pulled(session: zenoh.Session, key: str, capacity: int = FIFO_CAPACITY) -> zenoh.Subscriber:
+    """A subscriber whose samples wait in zenoh's FIFO until pulled (``try_recv``): no Python
+    callback thread per sample (see :meth:`swarm.inbox.Inbox.pull`)."""
+    return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+
+
 def declare_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """A reliable, blocking JSON publisher (control traffic: never dropped silently)."""
     return session.declare_publisher(

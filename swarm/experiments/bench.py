@@ -166,8 +166,16 @@ def main(args: argparse.Namespace) -> int:
     if args.trials is not None and args.trials < 1:
         raise InputError(f"--trials: expected an integer >= 1, got {args.trials}")
     if args.experiment == "core":
+        from swarm.experiments.bench_parts import bench_parts, format_parts
+
         res = bench_core()
-        print(json.dumps(res, indent=1) if args.json else format_core(res))
+        parts = bench_parts()
+        if args.json:
+            print(json.dumps({"search": res, "parts": parts}, indent=1))
+        else:
+            print(format_core(res))
+            print("\nOne agent's CPU per tick by part (ms, median; M = 300 samples, N - 1 peers' gossip):\n")
+            print(format_parts(parts))
         return 0
     exps = ["ap", "relative", "scalability", "rendezvous"] if args.experiment == "all" else [args.experiment]
     for exp in exps:

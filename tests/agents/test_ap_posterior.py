@@ -172,3 +172,26 @@ def test_sample_set_merges_the_closest_pair_keeping_weighted_means() -> None:
     np.testing.assert_allclose(s.X[1], (1.005, 0.0))
     assert s.y[1] == pytest.approx(-43.0) and list(s.w) == [1.0, 2.0, 1.0]
     assert s.y @ s.w == pytest.approx(-40 - 42 - 44 - 50)  # nothing forgotten
+
+
+def test_sample_set_merges_the_same_pair_as_a_full_distance_matrix() -> None:
+    """The incremental nearest-neighbour bookkeeping merges the pair a brute-force search finds."""
+    from agents.samples import SampleSet
+
+    rng = np.random.default_rng(3)
+    s = SampleSet(40)
+    for _ in range(300):
+        x = rng.normal(size=2) * 0.3
+        X = np.vstack([s.X, x])
+        w = np.append(s.w, 1.0)
+        s.add(x, float(rng.normal()))
+        d2 = ((s.X[:, None, :] - s.X[None, :, :]) ** 2).sum(-1)
+        np.fill_diagonal(d2, np.inf)
+        np.testing.assert_allclose(s.nn_d2, d2.min(axis=1))
+        if len(X) > s.capacity:
+            full = ((X[:, None, :] - X[None, :, :]) ** 2).sum(-1)
+            np.fill_diagonal(full, np.inf)
+            i, j = np.unravel_index(int(np.argmin(full)), full.shape)
+            merged = (w[i] * X[i] + w[j] * X[j]) / (w[i] + w[j])
+            assert np.min(np.hypot(*(s.X - merged).T)) < 1e-12
+    assert s.w.sum() == pytest.approx(300.0) and s.n == 40
