@@ -12,8 +12,6 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -49,18 +47,17 @@ class AgentOptions:
 
 class CpuParts:
     """Main-thread CPU per part of the cycle, accumulated (ms): the live counterpart of
-    ``swarm bench core``'s parts."""
+    ``swarm bench core``'s parts. ``mark(part)`` charges the CPU since the previous mark."""
 
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
+        self._t = time.thread_time()
 
-    @contextmanager
-    def __call__(self, part: str) -> Iterator[None]:
-        t0 = time.thread_time()
-        try:
-            yield
-        finally:
-            self.ms[part] = self.ms.get(part, 0.0) + (time.thread_time() - t0) * 1e3
+    def mark(self, part: str | None) -> None:
+        now = time.thread_time()
+        if part is not None:
+            self.ms[part] = self.ms.get(part, 0.0) + (now - self._t) * 1e3
+        self._t = now
 
 
 class AgentLoop:
@@ -81,9 +78,10 @@ class AgentLoop:
         self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "deadline_misses": 0, "ticks": 0}
 
     def put(self, name: str, msg: object) -> int:
-        with self.cpu("publish"):
-            payload = encode(msg)  # type: ignore[arg-type]
-            self.pubs[name].put(payload)  # type: ignore[attr-defined]
+        self.cpu.mark(None)
+        payload = encode(msg)  # type: ignore[arg-type]
+        self.pubs[name].put(payload)  # type: ignore[attr-defined]
+        self.cpu.mark("publish")
         self.stats["sent"] += 1
         return len(payload)
 
@@ -91,15 +89,16 @@ class AgentLoop:
         """Gossip first (cheap), then the senses: all in order in lockstep; in real time every
         sample is learnt but only the newest tick is estimated."""
         senses = [m for c, m in msgs if c == "sense"]
-        with self.cpu("gossip_in"):
-            for c, m in msgs:
-                if c == "gossip":
-                    self.core.on_gossip(m)  # type: ignore[arg-type]
+        self.cpu.mark(None)
+        for c, m in msgs:
+            if c == "gossip":
+                self.core.on_gossip(m)  # type: ignore[arg-type]
+        self.cpu.mark("gossip_in")
         if not self.core.lockstep and len(senses) > 1:
             senses.sort(key=lambda m: m.tick)  # type: ignore[attr-defined]
-            with self.cpu("sense"):
-                for old in senses[:-1]:
-                    self.core.absorb(old)  # type: ignore[arg-type]
+            for old in senses[:-1]:
+                self.core.absorb(old)  # type: ignore[arg-type]
+            self.cpu.mark("sense")
             senses = senses[-1:]
         for m in senses:
             self.on_sense(m)  # type: ignore[arg-type]
@@ -108,8 +107,9 @@ class AgentLoop:
         if self.cpu_at_first_sense is None:
             self.cpu_at_first_sense = time.process_time()
             self.main_cpu_at_first_sense = time.thread_time()
-        with self.cpu("sense"):
-            gossip = self.core.on_sense(msg)
+        self.cpu.mark(None)
+        gossip = self.core.on_sense(msg)
+        self.cpu.mark("sense")
         if gossip is None:
             return
         size = self.put("gossip", gossip)
@@ -134,8 +134,9 @@ class AgentLoop:
         if waiting:
             self.stats["deadline_misses"] += 1
             log.warning("tick %d: no gossip from %s before the deadline", self.pending, sorted(waiting))
-        with self.cpu("finish"):
-            est, cmd = self.core.finish(self.pending)
+        self.cpu.mark(None)
+        est, cmd = self.core.finish(self.pending)
+        self.cpu.mark("finish")
         self.put("estimate", est)
         self.put("cmd", cmd)
         self.stats["ticks"] += 1
@@ -165,7 +166,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         loop = AgentLoop(core, pubs, opts, viz)
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
-                declare_pulled(session, keys.all_gossip)]
+                declare_pulled(session, keys.all_gossip, remote_only=True)]
         inbox.pull("gossip", subs[1])
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("agent", robot))
@@ -183,8 +184,9 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                     world_left = True
             # lockstep, waiting for the peers' gossip of a tick: poll it briskly
             got = inbox.take(timeout=LOCKSTEP_POLL_S if loop.pending is not None else IDLE_POLL_S)
-            with loop.cpu("receive"):
-                msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
+            loop.cpu.mark(None)
+            msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
+            loop.cpu.mark("receive")
             loop.on_messages(msgs)  # type: ignore[arg-type]
             loop.maybe_finish(live_agents, expected)
             if world_left and not msgs and inbox.pending == 0:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -67,20 +68,26 @@ class KeySpace:
         return f"{self.ns}/alive/{role}/*" if role else f"{self.ns}/alive/*/*"
 
     def robot_of(self, key: str, kind: str) -> str:
-        """The robot id in ``NS/agent/<robot>/<kind>`` or ``NS/world/<robot>/<kind>``."""
-        parts = str(key).split("/")
-        base = self.ns.split("/")
-        if (
-            len(parts) != len(base) + 3
-            or parts[: len(base)] != base
-            or parts[-1] != kind
-            or not _ROBOT.match(parts[-2])
-        ):
-            raise MessageError(f"key: expected {self.ns}/<role>/<robot>/{kind}, got {key!r}")
-        return parts[-2]
+        """The robot id in ``NS/agent/<robot>/<kind>`` or ``NS/world/<robot>/<kind>`` (a run
+        uses few keys: each is parsed once)."""
+        return _robot_of(self.ns, str(key), kind)
 
     def role_of_alive(self, key: str) -> tuple[str, str]:
         parts = str(key).split("/")
         if len(parts) < 4 or parts[-3] != "alive":
             raise MessageError(f"key: expected {self.ns}/alive/<role>/<id>, got {key!r}")
         return parts[-2], parts[-1]
+
+
+@functools.lru_cache(maxsize=4096)
+def _robot_of(ns: str, key: str, kind: str) -> str:
+    parts = key.split("/")
+    base = ns.split("/")
+    if (
+        len(parts) != len(base) + 3
+        or parts[: len(base)] != base
+        or parts[-1] != kind
+        or not _ROBOT.match(parts[-2])
+    ):
+        raise MessageError(f"key: expected {ns}/<role>/<robot>/{kind}, got {key!r}")
+    return parts[-2]

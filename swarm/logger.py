@@ -20,12 +20,11 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from swarm.frames import frame_to_world, to_world
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import End, Estimate, Sense, Truth
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
-from swarm.recording import color, ellipse95, ellipses95, log_static_world, open_recording
+from swarm.recording import SwarmView, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 from swarm.transport import Endpoints, declare_pulled, open_session
@@ -33,9 +32,7 @@ from swarm.transport import Endpoints, declare_pulled, open_session
 log = logging.getLogger("logger")
 PULL_BATCH = 2000  # messages taken per turn
 PULL_IDLE_S = 0.01  # nothing queued: look again after this
-VIS_ROBOTS_PER_TICK = 3
-PATH_EVERY_TICKS = 5
-ELLIPSE_EVERY_TICKS = 3  # neighbours' 95 % ellipses: N(N-1) polylines a tick would swamp the file
+VIS_ROBOTS_PER_TICK = 5
 
 
 @dataclass(frozen=True)
@@ -50,59 +47,36 @@ class LoggerOptions:
 
 
 class Recorder:
-    """Turns validated messages into CSV rows and rerun entities."""
+    """Turns validated messages into CSV rows (everything) and the recording (:class:`SwarmView`)."""
 
     def __init__(self, sc: Scenario, out: Path, rec: rr.RecordingStream) -> None:
         self.sc = sc
         self.csv = CsvSet(out)
         self.rec = rec
-        self.start: dict[str, np.ndarray] = {}
-        self.truth: dict[int, Truth] = {}
-        self.paths: dict[str, list[tuple[float, float]]] = {}
         self.est_seen: set[tuple[str, int]] = set()
         self.sense_seen: set[tuple[str, int]] = set()
         self.truth_ticks: set[int] = set()
         self.last_tick = -1
         self.end: End | None = None
-        # the recording shows every tick of a small swarm, every k-th of a big one (the CSV files
-        # always hold everything): rerun costs the logger about 0.1 ms per entity logged
-        self.vis_every = max(1, math.ceil(sc.robots.count / VIS_ROBOTS_PER_TICK))
         ap = {a.id: a.position for a in sc.access_points}
         log_static_world(rec, (sc.arena.x, sc.arena.y), ap)
-        self.ap_world = {k: np.array(v) for k, v in ap.items()}
+        # the recording draws every tick of a small swarm, every k-th of a big one (the CSV files
+        # always hold everything)
+        every = max(1, math.ceil(sc.robots.count / VIS_ROBOTS_PER_TICK))
+        self.view = SwarmView(rec, sc.robots.ids, {k: np.array(v) for k, v in ap.items()}, every)
 
     def on_truth(self, m: Truth) -> None:
         if m.tick in self.truth_ticks:
             return
-        self.truth_ticks.add(m.tick)
-        self.truth[m.tick] = m
-        self.last_tick = max(self.last_tick, m.tick)
-        self.rec.set_time("tick", sequence=m.tick)
-        self.csv.truth(m)
-        for rid, p in m.robots.items():
-            if rid not in self.start:
-                self.start[rid] = np.array([p.x, p.y, p.theta])
+        if not self.truth_ticks:
+            for rid, p in m.robots.items():
+                self.rec.set_time("tick", sequence=m.tick)
                 self.rec.log("events", rr.TextLog(f"{rid} starts at ({p.x:.2f}, {p.y:.2f})"))
-                self._static_style(rid)
-            if m.tick % self.vis_every:
-                continue
-            path = self.paths.setdefault(rid, [])
-            path.append((p.x, p.y))
-            i = int(rid[1:])
-            self.rec.log(f"world/robots/{rid}/pose", rr.Points2D([(p.x, p.y)]))
-            if m.tick % (PATH_EVERY_TICKS * self.vis_every) == 0:
-                self.rec.log(f"world/robots/{rid}/path", rr.LineStrips2D([path], colors=[color(i)]))
+        self.truth_ticks.add(m.tick)
+        self.last_tick = max(self.last_tick, m.tick)
+        self.csv.truth(m)
+        self.view.on_truth(m.tick, {r: (p.x, p.y, p.theta) for r, p in m.robots.items()})
         self.csv.flush()
-
-    def _static_style(self, rid: str) -> None:
-        """Colours, sizes and labels once (static): per-tick logs then carry positions only,
-        which costs rerun a third as much."""
-        c = [color(int(rid[1:]))]
-        self.rec.log(f"world/robots/{rid}/pose", rr.Points2D.from_fields(radii=[0.055], colors=c, labels=[rid]),
-                     static=True)
-        for ap in self.ap_world:
-            self.rec.log(f"world/robots/{rid}/ap_estimate/{ap}", rr.Points2D.from_fields(radii=[0.025], colors=c),
-                         static=True)
 
     def on_sense(self, m: Sense) -> None:
         key = (m.robot, m.tick)
@@ -116,45 +90,8 @@ class Recorder:
         if key in self.est_seen:
             return  # a re-send of the same tick
         self.est_seen.add(key)
-        self.rec.set_time("tick", sequence=m.tick)
         self.csv.estimate(m)
-        if m.tick % self.vis_every:
-            return
-        self.rec.log(f"timing/hgp_ms/{m.robot}", rr.Scalars(m.timing.hgp_ms))
-        self.rec.log(f"timing/cycle_ms/{m.robot}", rr.Scalars(m.timing.cycle_ms))
-        start = self.start.get(m.robot)
-        truth = self.truth.get(m.tick)
-        for ap, e in m.ap.items():
-            if start is not None:
-                w = to_world(start, (e.x, e.y))
-                self.rec.log(f"world/robots/{m.robot}/ap_estimate/{ap}", rr.Points2D([w]))
-                self.rec.log(f"world/robots/{m.robot}/ap_estimate/{ap}/ellipse",
-                             rr.LineStrips2D([ellipse95(start, (e.x, e.y), np.array(e.cov_matrix()))],
-                                             colors=[color(int(m.robot[1:]))]))
-                if ap in self.ap_world:
-                    err = math.dist(w, self.ap_world[ap])
-                    self.rec.log(f"metrics/ap_error/{m.robot}/{ap}", rr.Scalars(err))
-        self._log_neighbors(m, start, truth)
-
-    def _log_neighbors(self, m: Estimate, start: np.ndarray | None, truth: Truth | None) -> None:
-        """All of one observer's neighbour estimates as one batch per entity (per-pair entities
-        cost N^2 log calls a tick, which a 50-robot run cannot afford)."""
-        if start is None or not m.neighbors:
-            return
-        tgts = sorted(m.neighbors, key=lambda r: int(r[1:]))
-        own = np.array([(m.neighbors[t].x, m.neighbors[t].y) for t in tgts])
-        pts = frame_to_world(start, own)
-        cols = [color(int(t[1:])) for t in tgts]
-        base = f"world/robots/{m.robot}/sees"
-        self.rec.log(base, rr.Points2D(pts, radii=[0.02], colors=cols, labels=tgts))
-        if m.tick % (ELLIPSE_EVERY_TICKS * self.vis_every) == 0:
-            covs = np.array([m.neighbors[t].cov for t in tgts])
-            self.rec.log(f"{base}/ellipses", rr.LineStrips2D(ellipses95(start, own, covs), colors=cols))
-        if truth is not None:
-            e2 = [math.dist(w, (truth.robots[t].x, truth.robots[t].y)) ** 2
-                  for t, w in zip(tgts, pts.tolist(), strict=True) if t in truth.robots]
-            if e2:
-                self.rec.log(f"metrics/rel_error/{m.robot}", rr.Scalars(math.sqrt(sum(e2) / len(e2))))
+        self.view.on_estimate(m)
 
     def on_end(self, m: End) -> None:
         self.end = m
@@ -167,6 +104,7 @@ class Recorder:
         return {r for r in alive_agents & set(self.sc.robots.ids) if (r, last) not in self.est_seen}
 
     def close(self) -> None:
+        self.view.close()
         self.csv.close()
 
 

@@ -111,10 +111,13 @@ def resolve_port_zero(locators: list[str] | tuple[str, ...]) -> list[str]:
 FIFO_CAPACITY = 100_000  # samples a pulled subscriber holds; full, zenoh waits (nothing is dropped)
 
 
-def declare_pulled(session: zenoh.Session, key: str, capacity: int = FIFO_CAPACITY) -> zenoh.Subscriber:
+def declare_pulled(session: zenoh.Session, key: str, capacity: int = FIFO_CAPACITY,
+                   remote_only: bool = False) -> zenoh.Subscriber:
     """A subscriber whose samples wait in zenoh's FIFO until pulled (``try_recv``): no Python
-    callback thread per sample (see :meth:`swarm.inbox.Inbox.pull`)."""
-    return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+    callback thread per sample (see :meth:`swarm.inbox.Inbox.pull`). ``remote_only``: not this
+    session's own publications (an agent's own gossip)."""
+    origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+    return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), allowed_origin=origin)
 
 
 def declare_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:

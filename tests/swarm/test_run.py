@@ -147,11 +147,11 @@ def test_recording_has_expected_entities(short_run: Path) -> None:
     assert len(reader.recordings()) == 1  # logger and agents share one recording id
     schema = str(reader.store().schema())
     paths = set(re.findall(r"Entity path: (\S+)", schema))
-    for expected in ["/world/arena", "/world/ap/ap0", "/world/robots/r0/pose", "/world/robots/r1/ap_estimate/ap0",
-                     "/world/robots/r0/sees", "/metrics/rel_error/r0", "/metrics/ap_error/r2/ap0",
-                     "/timing/hgp_ms/r0", "/timing/cycle_ms/r2", "/events", "/agents/r0/ap0/posterior",
-                     "/agents/r1/ap0/levels", "/agents/r0/ap0/ellipse",
-                     "/world/robots/r1/ap_estimate/ap0/ellipse", "/world/robots/r0/sees/ellipses"]:
+    for expected in ["/world/arena", "/world/ap/ap0", "/world/robots/poses", "/world/robots/paths",
+                     "/world/ap_estimates/ap0", "/world/sees", "/metrics/rel_error/r0", "/metrics/rel_rmse",
+                     "/metrics/ap_error/r2/ap0", "/timing/hgp_ms/r0", "/timing/cycle_ms/r2", "/events",
+                     "/agents/r0/ap0/posterior", "/agents/r1/ap0/levels", "/agents/r0/ap0/ellipse",
+                     "/world/ap_estimates/ap0/ellipses", "/world/sees/ellipses"]:
         assert expected in paths, expected
 
 
