@@ -29,7 +29,6 @@ agent:
   hgp: {levels: 4, resolutions: [0.1, 0.05, 0.025, 0.0125], grid: 30}
 metrics: {warmup_ticks: 30}
 network:
-  mode: peer
   listen: ["tcp/127.0.0.1:0"]
   connect: []
   multicast: false

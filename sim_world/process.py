@@ -24,9 +24,12 @@ from swarm.keys import KeySpace
 from swarm.messages import End, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
-from swarm.transport import Endpoints, declare_pub, open_session
+from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session
 
 log = logging.getLogger("world")
+CMD_BATCH = 10_000
+LOCKSTEP_POLL_S = 0.0005  # waiting for the agents' commands of a tick
+REALTIME_POLL_S = 0.05  # real time: commands are read at each tick's start
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,8 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}
         truth_pub = declare_pub(session, keys.truth)
         end_pub = declare_pub(session, keys.end)
-        sub = session.declare_subscriber(keys.all_cmds, inbox.callback("cmd"))
+        sub = declare_pulled(session, keys.all_cmds)  # pulled when the world looks: no thread per cmd
+        inbox.pull("cmd", sub)
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("world", "w0"))
         # wait for every agent (and the logger when asked) before tick 0
@@ -109,18 +113,20 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                             sense_pubs[rid].put(payloads[rid])
                             stats["resends"] += 1
                         last_send = now
-                    got = inbox.take(timeout=0.05)
-                    if got is not None:
-                        book.offer(got[1], lockstep=True)  # type: ignore[arg-type]
+                    got = inbox.take_ready(CMD_BATCH)
+                    for _, cmd in got:
+                        book.offer(cmd, lockstep=True)  # type: ignore[arg-type]
+                    if not got:
+                        stop.wait(LOCKSTEP_POLL_S)
             else:
                 next_t += period
                 while not stop.is_set():
                     remaining = next_t - time.monotonic()
                     if remaining <= 0:
                         break
-                    got = inbox.take(timeout=min(remaining, 0.05))
-                    if got is not None:
-                        book.offer(got[1], lockstep=False)  # type: ignore[arg-type]
+                    stop.wait(min(remaining, REALTIME_POLL_S))
+                for _, cmd in inbox.take_ready(CMD_BATCH):  # the newest command of each robot wins
+                    book.offer(cmd, lockstep=False)  # type: ignore[arg-type]
                 if time.monotonic() - next_t > period:
                     stats["overruns"] += 1
                     next_t = time.monotonic()

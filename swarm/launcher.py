@@ -23,6 +23,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from swarm.errors import InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
 from swarm.frames import to_frame
@@ -38,6 +40,8 @@ STOP_GRACE_S = 5.0
 AGENT_MAPS_MAX_ROBOTS = 5
 PROGRESS_TRUTH_TICKS = 50  # truth kept to score the live estimates, which lag a little
 PLAIN_PROGRESS_S = 5.0
+PROGRESS_RING = 64
+PROGRESS_PERIOD_S = 0.1
 LOGGER_DRAIN_S = 600.0  # after the world's end: the logger writes whatever it still has queued
 
 
@@ -283,8 +287,12 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
         keys = KeySpace(sc.name)
         watch = Endpoints("client" if sc.network.mode == "client" else "peer", (), (entry,), False)
         with open_session(watch) as session, ProgressView(sc.ticks, quiet) as view:
-            subs = [session.declare_subscriber(keys.truth, progress.on_truth),
-                    session.declare_subscriber(keys.estimate(progress.observer), progress.on_estimate)]
+            # rings: the progress bar wants the newest samples, read in its own time, and must never
+            # hold zenoh back
+            subs = [(session.declare_subscriber(keys.truth, zenoh.handlers.RingChannel(PROGRESS_RING)),
+                     progress.on_truth),
+                    (session.declare_subscriber(keys.estimate(progress.observer),
+                                                zenoh.handlers.RingChannel(PROGRESS_RING)), progress.on_estimate)]
             alive = Liveliness(session, keys)
             want = set(sc.robots.ids)
             while not stopping.is_set():
@@ -294,10 +302,13 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                 failure = _supervise(kids, world)
                 if failure or world.proc.poll() is not None:
                     break
+                for sub, handle in subs:
+                    while (sample := sub.try_recv()) is not None:
+                        handle(sample)
                 view.update(progress, t_start)
-                time.sleep(0.1)
+                time.sleep(PROGRESS_PERIOD_S)
             view.update(progress, t_start)
-            for sub in subs:
+            for sub, _ in subs:
                 sub.undeclare()
             alive.close()
         if failure is None and not stopping.is_set():
