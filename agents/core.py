@@ -26,6 +26,7 @@ HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of source seeking before heading for the others
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
+GOSSIP_BUDGET_PER_S = 100.0  # peers' gossips an agent takes in per second, at most (real time)
 
 
 @dataclass
@@ -90,6 +91,12 @@ class AgentCore:
         self._gossip: Gossip | None = None
         self._result: tuple[Estimate, Cmd] | None = None
         self._wire_cache: dict[str, tuple[ApFix, ApEstimate, ChannelSummary | None]] = {}
+        # real time: each agent gossips every k-th tick (staggered by robot), k chosen so every
+        # agent takes in at most GOSSIP_BUDGET_PER_S gossips a second: gossip traffic grows as
+        # N^2, and a peer's pose k ticks old costs k * max_speed * dt of error at most
+        rate = scenario.speed / scenario.dt
+        self.gossip_every = 1 if self.lockstep else max(
+            1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
 
@@ -112,6 +119,10 @@ class AgentCore:
                               pose=pose, frame_heading=round(self.heading.mean, 5),
                               channel=self._channel_dict())
         return self._gossip
+
+    def gossip_due(self, tick: int) -> bool:
+        """Whether this tick's gossip is sent (always in lockstep)."""
+        return (tick + self.index) % self.gossip_every == 0
 
     def absorb(self, s: Sense) -> bool:
         """Real time, behind: learn from tick ``s.tick``'s sample but neither estimate nor gossip

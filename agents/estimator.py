@@ -37,7 +37,7 @@ BAYES_STARTS = (Hyper(4.0, 0.01, 4.0), Hyper(4.0, 1.0, 4.0))
 # Real time: a refit's worker CPU spread over at least this many milliseconds per sample (a
 # 25 ms posterior then runs every 17 samples, not every 5), so N agents fit on a small machine.
 REALTIME_REFIT_MS_PER_SAMPLE = 1.0
-REFIT_NICE = 0
+REFIT_NICE = 5
 FIRST_FIT_ROUNDS = 2  # alternations of (AP posterior, hyperparameters) on the first fit
 
 
@@ -262,8 +262,10 @@ class RobotEstimator:
                 del self._jobs[ap]
                 # real time: the next job waits until the worker's CPU per sample is in budget
                 spacing = max(every, math.ceil(self.refit_cpu_ms[-1] / REALTIME_REFIT_MS_PER_SAMPLE))
-                # agents that started together would refit together: offset each by its seed
-                self._next_start[ap] = job.start_n + spacing + self._seed % every
+                # agents that started together would refit together and load the machine in
+                # bursts: each waits a further seed-dependent part of the spacing, so their
+                # periods differ and their refits drift apart
+                self._next_start[ap] = job.start_n + spacing + self._seed % spacing
         if n < self.cfg.warmup_samples or (self.deterministic and (n - self.cfg.warmup_samples) % every):
             return
         for ap, gp in self.gps.items():

@@ -72,6 +72,7 @@ class AgentLoop:
         self.pending: int | None = None
         self.deadline = 0.0
         self.last_counted_seq = 0
+        self.viz_tick = -1
         self.cpu_at_first_sense: float | None = None  # start-up (imports, session) excluded
         self.main_cpu_at_first_sense = 0.0
         self.cpu = CpuParts()
@@ -112,13 +113,14 @@ class AgentLoop:
         self.cpu.mark("sense")
         if gossip is None:
             return
-        size = self.put("gossip", gossip)
-        if gossip.seq > self.last_counted_seq:
+        size = self.put("gossip", gossip) if self.core.gossip_due(msg.tick) else 0
+        if size and gossip.seq > self.last_counted_seq:
             self.last_counted_seq = gossip.seq
             self.stats["gossip_bytes"] += size
             self.stats["gossip_count"] += 1
-            if self.viz is not None and msg.tick % self.opts.map_every == 0:
-                self.viz.log(msg.tick, self.core)
+        if self.viz is not None and msg.tick % self.opts.map_every == 0 and msg.tick > self.viz_tick:
+            self.viz_tick = msg.tick
+            self.viz.log(msg.tick, self.core)
         if self.core._result is not None and self.core.tick == msg.tick:
             self.put("cmd", self.core._result[1])  # a re-sent tick: re-send cmd
         else:
@@ -167,7 +169,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
                 declare_pulled(session, keys.all_gossip, remote_only=True)]
-        inbox.pull("gossip", subs[1])
+        # real time uses each peer's newest gossip only: older queued ones are not even decoded
+        inbox.pull("gossip", subs[1], latest_only=not core.lockstep)
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("agent", robot))
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,

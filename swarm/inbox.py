@@ -73,7 +73,8 @@ class Inbox:
         self.received = 0
         self.rejected: Counter[str] = Counter()
         self._warn = RateLimitedLog(log)
-        self._pulls: list[tuple[str, Any]] = []
+        self._pulls: list[tuple[str, Any, bool]] = []
+        self.superseded = 0
 
     def callback(self, channel: str):
         """A zenoh subscriber callback that only enqueues (never blocks zenoh's thread long)."""
@@ -117,11 +118,13 @@ class Inbox:
         msg = self.validate(raw)
         return None if msg is None else (raw.channel, msg)
 
-    def pull(self, channel: str, subscriber: Any) -> None:
+    def pull(self, channel: str, subscriber: Any, latest_only: bool = False) -> None:
         """Also read ``channel`` from a subscriber declared with a zenoh FIFO handler: its samples
         wait in zenoh until :meth:`take_ready` pulls them, with no Python thread woken per sample
-        (a callback costs two thread switches a message, which a busy 2-core machine feels)."""
-        self._pulls.append((channel, subscriber))
+        (a callback costs two thread switches a message, which a busy 2-core machine feels).
+        ``latest_only``: of the samples pulled in one turn, only each key's last is validated
+        (the others are counted in ``superseded``)."""
+        self._pulls.append((channel, subscriber, latest_only))
 
     def take_ready(self, limit: int) -> list[tuple[str, Message]]:
         """Up to ``limit`` valid messages already queued or pulled, without waiting."""
@@ -131,12 +134,18 @@ class Inbox:
                 raws.append(self._q.get_nowait())
             except queue.Empty:
                 break
-        for channel, sub in self._pulls:
-            while len(raws) < limit:
+        for channel, sub, latest_only in self._pulls:
+            got: list[Raw] = []
+            while len(raws) + len(got) < limit:
                 sample = sub.try_recv()
                 if sample is None:
                     break
-                raws.append(Raw(channel, str(sample.key_expr), sample.payload.to_bytes()))
+                got.append(Raw(channel, str(sample.key_expr), sample.payload.to_bytes()))
+            if latest_only:
+                newest = {r.key: r for r in got}  # a publisher's samples arrive in order
+                self.superseded += len(got) - len(newest)
+                got = list(newest.values())
+            raws += got
         out: list[tuple[str, Message]] = []
         for raw in raws:
             msg = self.validate(raw)

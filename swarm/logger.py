@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 import uuid
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ from swarm.scenario import Scenario
 from swarm.transport import Endpoints, declare_pulled, open_session
 
 log = logging.getLogger("logger")
+LOGGER_NICE = 10
 PULL_BATCH = 2000  # messages taken per turn
 PULL_IDLE_S = 0.01  # nothing queued: look again after this
 VIS_ROBOTS_PER_TICK = 5
@@ -110,6 +112,9 @@ class Recorder:
 
 def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     stop = install_stop_handlers()
+    # the logger may lag (it drains everything up to the end mark): the clock and the agents
+    # come first on a busy machine
+    os.nice(LOGGER_NICE)
     out.mkdir(parents=True, exist_ok=True)
     keys = KeySpace(sc.name)
     inbox = Inbox(keys, maxsize=0)  # unbounded: a slow logger falls behind, it never drops

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, ClassVar
 
@@ -47,8 +48,22 @@ _DIGITS = re.compile(r"([0-9]+)")
 
 
 def _natural(value: str) -> tuple[object, ...]:
-    """``r2`` before ``r10``; ticks as numbers."""
+    """``r2`` before ``r10``; ticks as numbers (fast paths for the two, the regex otherwise)."""
+    if value.isdigit():
+        return (int(value),)
+    if value[:1] == "r" and value[1:].isdigit():
+        return ("r", int(value[1:]))
     return tuple(int(p) if p.isdigit() else p for p in _DIGITS.split(value))
+
+
+def _fast_key(name: str, header: list[str]) -> Callable[[tuple[str, ...]], tuple[object, ...]]:
+    t, a = header.index("tick"), header.index(SORT_COLUMNS[name][1])
+    if len(SORT_COLUMNS[name]) == 2:
+        return lambda r: (int(r[t]), int(r[a][1:]))
+    b = header.index(SORT_COLUMNS[name][2])
+    if SORT_COLUMNS[name][2] == "target":
+        return lambda r: (int(r[t]), int(r[a][1:]), int(r[b][1:]))
+    return lambda r: (int(r[t]), int(r[a][1:]), r[b])
 
 
 def canonicalize(path: Path) -> int:
@@ -61,8 +76,11 @@ def canonicalize(path: Path) -> int:
     if header is None:
         return 0
     idx = [header.index(c) for c in SORT_COLUMNS[path.name] if c in header]
-    unique = list(dict.fromkeys(tuple(r) for r in rows))
-    unique.sort(key=lambda r: tuple(_natural(r[i]) for i in idx))
+    unique = list(dict.fromkeys(map(tuple, rows)))
+    try:  # the common case, fast: integer ticks, robot ids r<k>, then the AP id as text
+        unique.sort(key=_fast_key(path.name, header))
+    except ValueError:  # anything else: natural order field by field
+        unique.sort(key=lambda r: [_natural(r[i]) for i in idx])
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
