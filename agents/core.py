@@ -18,7 +18,8 @@ from agents.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
 from agents.channel import fused_prior
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
-from agents.relative import FrameView, locate_neighbors
+from agents.realtime import GOSSIP_BUDGET_PER_S
+from agents.relative import FrameView, RelativeFix, locate_neighbors
 from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing, sym2
 from swarm.scenario import Scenario
 
@@ -26,7 +27,6 @@ HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of source seeking before heading for the others
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
-GOSSIP_BUDGET_PER_S = 100.0  # peers' gossips an agent takes in per second, at most (real time)
 
 
 @dataclass
@@ -66,7 +66,7 @@ class AgentCore:
     """Everything one robot's agent knows and does; state is small and message-driven."""
 
     def __init__(self, robot: str, scenario: Scenario, *, background: bool = False,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+                 clock: Callable[[], float] = time.perf_counter, refit_budget_ms: float | None = None) -> None:
         self.robot = robot
         self.sc = scenario
         self.index = int(robot[1:])
@@ -77,6 +77,8 @@ class AgentCore:
                                         seed=scenario.seed * 1000 + self.index, background=background,
                                         deterministic=self.lockstep)
         self.estimator.channel_prior = self._channel_prior
+        if refit_budget_ms is not None:
+            self.estimator.refit_budget_ms = refit_budget_ms
         self.motion_rng = np.random.default_rng([scenario.seed, 2, self.index])
         self.limits = MotionLimits(max_speed=scenario.robots.max_speed)
         self.walk = WalkState()
@@ -230,9 +232,11 @@ class AgentCore:
         views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
                                 (g.pose.x, g.pose.y), g.frame_heading) for rid, g in gossip.items()}
         fixes = locate_neighbors(me, views) if me.ap else {}
-        neighbors = {rid: Neighbor(x=f.position[0], y=f.position[1], cov=f.cov,
-                                   age_ticks=max(0, tick - gossip[rid].tick))
-                     for rid in sorted(fixes) if (f := fixes[rid])}
+        # built without re-validation (N-1 of them every tick): Eq. 11 of validated, finite inputs
+        # is finite, and a non-finite result is dropped here rather than sent
+        neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1], cov=f.cov,
+                                                   age_ticks=max(0, tick - gossip[rid].tick))
+                     for rid in sorted(fixes) if _finite_fix(f := fixes[rid])}
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3
         est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
@@ -263,6 +267,10 @@ class AgentCore:
 
     def close(self) -> None:
         self.estimator.close()
+
+
+def _finite_fix(f: RelativeFix) -> bool:
+    return all(math.isfinite(v) for v in (*f.position, *f.cov[0], *f.cov[1]))
 
 
 def _robot_index(rid: str) -> int:

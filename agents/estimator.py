@@ -24,6 +24,7 @@ from agents.ap_posterior import BASE_PRIOR, ApPosterior, DenseNoise, Gaussian2, 
 from agents.gp import GaussianProcess, Hyper, fit_hyperparameters, fit_model
 from agents.hgp import SourceEstimate, hgp_search
 from agents.kernels import KernelName, kernel
+from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
 from agents.samples import SampleSet
 from swarm.messages import sym2
 from swarm.scenario import DEFAULT_RESOLUTIONS
@@ -34,10 +35,6 @@ EstimatorMean = Literal["bayes", "path_loss", "constant"]
 # cell revisited (a robot turning in place) is one draw, not many.
 BAYES_BOUNDS = ((1e-2, 1e4), (0.004, 20.0), (1e-2, 1e3))
 BAYES_STARTS = (Hyper(4.0, 0.01, 4.0), Hyper(4.0, 1.0, 4.0))
-# Real time: a refit's worker CPU spread over at least this many milliseconds per sample (a
-# 25 ms posterior then runs every 17 samples, not every 5), so N agents fit on a small machine.
-REALTIME_REFIT_MS_PER_SAMPLE = 1.0
-REFIT_NICE = 5
 FIRST_FIT_ROUNDS = 2  # alternations of (AP posterior, hyperparameters) on the first fit
 
 
@@ -140,7 +137,8 @@ class RobotEstimator:
     for the worker there if needed), so both modes give bit-identical estimates. A real-time agent
     (``deterministic=False``) never waits: it applies a worker's result at the first sample after
     it is done, which keeps the cycle short but makes the estimates depend on timing, and it
-    spaces its refits so the worker stays within ``REALTIME_REFIT_MS_PER_SAMPLE`` of CPU.
+    spaces its refits so the worker stays within ``refit_budget_ms`` of CPU per sample
+    (default ``REALTIME_REFIT_MS_PER_SAMPLE``; ``swarm run`` gives each agent its share of the machine).
     """
 
     def __init__(self, cfg: EstimatorConfig, ap_ids: list[str], seed: int,
@@ -162,6 +160,7 @@ class RobotEstimator:
         self._hyper_n: dict[str, int] = {}  # the sample of each AP's last hyperparameter refit
         self.refit_cpu_ms: list[float] = []  # worker CPU of every applied refit
         self._fixes: dict[str, ApFix] = {}
+        self.refit_budget_ms = REALTIME_REFIT_MS_PER_SAMPLE
         self.bayes: dict[str, BayesFit] = {}
         self.sample_sets = {a: SampleSet(cfg.max_samples) for a in ap_ids} if cfg.mean == "bayes" else {}
         # set by the caller: the fused channel prior of an AP (asked for only when a refit job
@@ -261,7 +260,7 @@ class RobotEstimator:
                 self._apply(ap, job.future.result())  # waits if the worker is late: deterministic
                 del self._jobs[ap]
                 # real time: the next job waits until the worker's CPU per sample is in budget
-                spacing = max(every, math.ceil(self.refit_cpu_ms[-1] / REALTIME_REFIT_MS_PER_SAMPLE))
+                spacing = max(every, math.ceil(self.refit_cpu_ms[-1] / self.refit_budget_ms))
                 # agents that started together would refit together and load the machine in
                 # bursts: each waits a further seed-dependent part of the spacing, so their
                 # periods differ and their refits drift apart

@@ -43,6 +43,7 @@ class AgentOptions:
     rrd: str | None = None
     recording_id: str | None = None
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
+    refit_budget_ms: float | None = None  # real time: refit worker CPU per sample (None: the default)
 
 
 class CpuParts:
@@ -153,7 +154,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     sys.setswitchinterval(GIL_SWITCH_S)
     stop = install_stop_handlers()
     keys = KeySpace(sc.name)
-    core = AgentCore(robot, sc, background=opts.background_refit)
+    core = AgentCore(robot, sc, background=opts.background_refit, refit_budget_ms=opts.refit_budget_ms)
     inbox = Inbox(keys)
     expected = set(sc.robots.ids) - {robot}
     viz = None

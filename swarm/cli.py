@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--rrd", help="write this agent's GP maps and HGP windows to a rerun file")
     a.add_argument("--recording-id")
     a.add_argument("--peer-deadline", type=float, default=5.0)
+    a.add_argument("--refit-budget", type=float, metavar="MS",
+                   help="real time: refit worker CPU per sample, ms (default 1.0; swarm run shares the machine)")
     lg = sub.add_parser("logger", help="record truth and estimates to a run folder")
     _net_args(lg)
     lg.add_argument("--out", type=Path, required=True)
@@ -144,7 +146,8 @@ def dispatch(args: argparse.Namespace) -> int:
             raise InputError(f"--robot: expected one of {sc.robots.ids}, got {args.robot!r}")
         return agent_main(sc, args.robot, ep, AgentOptions(peer_deadline_s=args.peer_deadline,
                                                            stats_file=args.stats, rrd=args.rrd,
-                                                           recording_id=args.recording_id))
+                                                           recording_id=args.recording_id,
+                                                           refit_budget_ms=args.refit_budget))
     if cmd == "logger":
         from swarm.logger import LoggerOptions
         from swarm.logger import main as logger_main

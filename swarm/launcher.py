@@ -23,8 +23,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import psutil
 import zenoh
 
+from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
 from swarm.errors import InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
 from swarm.frames import to_frame
@@ -38,6 +40,7 @@ STOP_GRACE_S = 5.0
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
 # about 60 MB and 0.1 ms of CPU a tick; the logger's part is always written)
 AGENT_MAPS_MAX_ROBOTS = 5
+REFIT_MACHINE_SHARE = 0.15  # of the cores, for all agents' refits together (real time)
 PROGRESS_TRUTH_TICKS = 50  # truth kept to score the live estimates, which lag a little
 PLAIN_PROGRESS_S = 5.0
 PROGRESS_RING = 64
@@ -159,6 +162,14 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "swarm.cli", *args]
 
 
+def refit_budget_ms(sc: Scenario) -> float:
+    """Each agent's refit CPU per sample when all of them share this machine: together at most
+    ``REFIT_MACHINE_SHARE`` of its cores, and never more than an agent alone would take."""
+    cores = psutil.cpu_count(logical=True) or 1
+    per_s = REFIT_MACHINE_SHARE * cores * 1e3 / sc.robots.count
+    return min(REALTIME_REFIT_MS_PER_SAMPLE, per_s * sc.dt / sc.speed)
+
+
 def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str) -> list[Child]:
     logs = out / "logs"
     mode = sc.network.mode
@@ -175,7 +186,8 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
     for rid in sc.robots.ids:
         rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id] if maps else []
         kids.append(Child(f"agent-{rid}", _cli("agent", *common, "--robot", rid, *peer_net,
-                                              "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd),
+                                              "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd,
+                                              "--refit-budget", f"{refit_budget_ms(sc):.4g}"),
                           logs / f"agent-{rid}.log"))
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,
                                      "--stats", str(logs / "logger.stats.json"),

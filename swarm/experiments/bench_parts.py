@@ -21,7 +21,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 from agents.core import AgentCore
-from agents.estimator import REALTIME_REFIT_MS_PER_SAMPLE
+from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
 from swarm.messages import Gossip, Sense, decode, encode
 from swarm.scenario import load_scenario
 

@@ -1,0 +1,17 @@
+"""The real-time budgets of an agent, in one place (imported by the launcher, so nothing heavy here).
+
+In lockstep none of these apply: every tick is estimated, gossiped and refitted on schedule.
+"""
+
+from __future__ import annotations
+
+# A refit's worker CPU spread over at least this many milliseconds per sample (a 25 ms posterior
+# then runs every 25 samples, not every 5), so N agents fit on a small machine; ``swarm run``
+# lowers it when many agents share the machine.
+REALTIME_REFIT_MS_PER_SAMPLE = 1.0
+# Peers' gossips an agent takes in per second, at most: each agent gossips every k-th tick
+# (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most
+# k * max_speed * dt.
+GOSSIP_BUDGET_PER_S = 100.0
+# Niceness of the refit worker thread: every agent's cycle comes before any refit.
+REFIT_NICE = 5
