@@ -169,3 +169,22 @@ def test_background_refit_applies_at_a_fixed_sample(background: bool) -> None:
     assert ref.estimator.refits == other.estimator.refits > 3
     ref.close()
     other.close()
+
+
+def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None:
+    """Behind in real time: older senses are learnt (samples grow) but not estimated (counted)."""
+    sc = _scenario("clock=realtime")
+    core = AgentCore("r0", sc, clock=fake_clock())
+    rng = np.random.default_rng(1)
+    senses = [_sense(k, rng) for k in range(6)]
+    assert core.absorb(senses[0]) and core.absorb(senses[1])
+    assert not core.absorb(senses[1])  # a stale tick is ignored, not learnt twice
+    g = core.on_sense(senses[2])
+    assert g is not None and g.tick == 2 and core.estimator.samples == 3 and core.skipped == 2
+    # 3 robots at 30 Hz take in 60 gossips/s: under the budget, so every tick is gossiped
+    assert core.gossip_every == 1 and all(core.gossip_due(t) for t in range(5))
+    big = AgentCore("r3", _scenario("clock=realtime", "robots.count=50", "dt=0.1"), clock=fake_clock())
+    assert big.gossip_every == 5  # 49 peers at 10 Hz: 490/s against a budget of 100/s
+    assert [t for t in range(10) if big.gossip_due(t)] == [2, 7]  # staggered by robot index
+    lock = AgentCore("r3", _scenario("robots.count=50", "dt=0.1"), clock=fake_clock())
+    assert lock.gossip_every == 1  # lockstep: every tick, the paper's semantics

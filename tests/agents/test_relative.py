@@ -62,3 +62,25 @@ def test_locate_neighbor_uses_common_aps_only() -> None:
     assert fix is not None and fix.aps_used == ("b",)
     np.testing.assert_allclose(fix.position, (0.5, 0.0))
     assert locate_neighbor(me, FrameView({"z": ((0, 0), np.eye(2))}, (0, 0), 0)) is None
+
+
+def test_vectorized_eq11_matches_one_peer_at_a_time() -> None:
+    from agents.relative import locate_neighbors
+
+    rng = np.random.default_rng(5)
+
+    def spd() -> np.ndarray:
+        a = rng.normal(size=(2, 2)) * 0.2
+        return a @ a.T + 0.01 * np.eye(2)
+
+    me = FrameView({"a": ((0.3, -0.2), spd()), "b": ((1.0, 0.5), spd())}, (0.1, 0.2), 0.4, 0.01)
+    peers = {f"r{k}": FrameView({ap: (tuple(rng.normal(size=2)), spd()) for ap in aps},
+                                tuple(rng.normal(size=2)), float(rng.uniform(-3, 3)), 0.02)
+             for k, aps in enumerate([("a",), ("a", "b"), ("b",), ("a", "b"), ("z",)], start=1)}
+    both = locate_neighbors(me, peers)
+    assert set(both) == {"r1", "r2", "r3", "r4"}  # r5 shares no AP
+    for rid, fix in both.items():
+        one = locate_neighbor(me, peers[rid])
+        assert one is not None and one.aps_used == fix.aps_used
+        np.testing.assert_allclose(fix.position, one.position, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fix.cov, one.cov, rtol=1e-12, atol=1e-12)

@@ -136,8 +136,32 @@ def test_distributed_run_equals_the_in_process_oracle(short_run: Path, tmp_path:
     sc = load_scenario(short_run / "scenario.yaml")
     simulate(sc, tmp_path)
     for name in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
-        ours, theirs = (sorted((d / name).read_text().splitlines()) for d in (tmp_path, short_run))
-        assert ours == theirs, name
+        # canonical order (SPEC section 5): the very same bytes, not merely the same rows
+        assert (tmp_path / name).read_bytes() == (short_run / name).read_bytes(), name
+
+
+def test_evaluate_reproduces_the_launchers_summary_exactly(short_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(short_run, copy)
+    (copy / "summary.json").unlink()
+    res = subprocess.run([sys.executable, "-m", "swarm.cli", "evaluate", str(copy), "--json"],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 0, res.stderr
+    assert (copy / "summary.json").read_bytes() == (short_run / "summary.json").read_bytes()
+    assert json.loads(res.stdout) == json.loads((short_run / "summary.json").read_text())
+    summary = json.loads((copy / "summary.json").read_text())
+    # every process reports its CPU and peak memory; the run skipped nothing (lockstep)
+    assert set(summary["rss_mb"]) == {"agent-r0", "agent-r1", "agent-r2", "logger", "world", "launcher"}
+    assert set(summary["cpu_s"]) == set(summary["rss_mb"]) and all(v > 0 for v in summary["rss_mb"].values())
+    assert summary["skipped_ticks"] == 0 and summary["overruns"] == 0
+
+
+def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, "-m", "swarm.cli", "evaluate", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60, check=False)
+    assert res.returncode == 2 and "RUN_DIR" in res.stderr and "truth.csv" in res.stderr
 
 
 def test_recording_has_expected_entities(short_run: Path) -> None:
@@ -160,10 +184,10 @@ def test_same_seed_lockstep_runs_give_identical_estimates(tmp_path: Path) -> Non
     for o in outs:
         res = _run(o, "ticks=45", "metrics.warmup_ticks=5")
         assert res.returncode == 0, res.stderr
-    for name in ("estimates.csv", "ap_estimates.csv"):
-        # rows arrive in network order; their content must be identical
-        a, b = (sorted((o / name).read_text().splitlines()) for o in outs)
-        assert a == b and len(a) > 50, name
+    for name in ("truth.csv", "sense.csv", "estimates.csv", "ap_estimates.csv"):
+        # rows arrive in network order, the files are written in canonical order: byte-identical
+        a, b = ((o / name).read_bytes() for o in outs)
+        assert a == b and len(a.splitlines()) > 50, name
 
 
 def test_realtime_clock_runs_at_wall_speed(tmp_path: Path) -> None:
@@ -172,7 +196,10 @@ def test_realtime_clock_runs_at_wall_speed(tmp_path: Path) -> None:
     res = _run(out, "clock=realtime", "ticks=150", "metrics.warmup_ticks=30")
     assert res.returncode == 0, res.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["ticks_completed"] == 150 and "overruns" in summary
+    assert summary["ticks_completed"] == 150 and "overruns" in summary and "skipped_ticks" in summary
+    # the logger drains up to the world's end mark: every tick of truth, every sample sensed
+    assert len(_rows(out / "truth.csv")) == 150 * 3
+    assert len(_rows(out / "sense.csv")) == 150 * 3
     assert summary["wall_s"] >= 150 * 0.033  # never faster than real time
     assert summary["rel_coverage"] > 0.3  # an estimate for most (observer, target, tick) triples
     assert summary["deadline_misses"] == 0  # realtime never waits, so nothing can be missed

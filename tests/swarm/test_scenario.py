@@ -70,3 +70,13 @@ def test_validate_as_a_process_exits_2() -> None:
     res = subprocess.run([sys.executable, "-m", "swarm.cli", "validate", str(SCENARIOS / "paper_3robots.yaml"),
                           "--set", "unknown.key=1"], capture_output=True, text=True, check=False)
     assert res.returncode == 2 and "unknown" in res.stderr
+
+
+def test_topology_default_follows_the_robot_count() -> None:
+    from swarm.scenario import PEER_MESH_MAX_ROBOTS
+
+    assert parse_scenario("name: x").network.mode == "peer"
+    big = f"name: x\nrobots: {{count: {PEER_MESH_MAX_ROBOTS + 1}}}\n"
+    assert parse_scenario(big).network.mode == "client"  # clients through a router above the threshold
+    assert parse_scenario(big + "network: {mode: peer}\n").network.mode == "peer"  # an explicit choice stands
+    assert parse_scenario("name: x", [f"robots.count={PEER_MESH_MAX_ROBOTS + 1}"]).network.mode == "client"

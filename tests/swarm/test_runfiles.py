@@ -1,0 +1,62 @@
+"""Run-folder files: canonical order, and the inbox's pulled channels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from swarm.inbox import Inbox
+from swarm.keys import KeySpace
+from swarm.messages import Cmd, encode
+from swarm.runfiles import canonicalize
+
+
+def test_canonical_order_is_numeric_and_drops_exact_duplicates(tmp_path: Path) -> None:
+    f = tmp_path / "estimates.csv"
+    f.write_text("tick,observer,target,x,y,cov_xx,cov_xy,cov_yy\n"
+                 "10,r2,r1,0,0,1,0,1\n2,r10,r1,0,0,1,0,1\n2,r2,r10,0,0,1,0,1\n2,r2,r1,0,0,1,0,1\n"
+                 "10,r2,r1,0,0,1,0,1\n")
+    assert canonicalize(f) == 4
+    ticks_pairs = [tuple(line.split(",")[:3]) for line in f.read_text().splitlines()[1:]]
+    assert ticks_pairs == [("2", "r2", "r1"), ("2", "r2", "r10"), ("2", "r10", "r1"), ("10", "r2", "r1")]
+    ap = tmp_path / "ap_estimates.csv"
+    ap.write_text("tick,robot,ap,x,y,var,cov_xx,cov_xy,cov_yy\n1,r0,b,0,0,1,1,0,1\n1,r0,a,0,0,1,1,0,1\n")
+    canonicalize(ap)
+    assert [line.split(",")[2] for line in ap.read_text().splitlines()[1:]] == ["a", "b"]
+
+
+class _Sample:
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr = key
+
+        class _P:
+            def to_bytes(self) -> bytes:
+                return payload
+
+        self.payload = _P()
+
+
+class _Fifo:
+    """A stand-in for a zenoh FIFO handler: ``try_recv`` until empty."""
+
+    def __init__(self, samples: list[_Sample]) -> None:
+        self.samples = samples
+
+    def try_recv(self) -> _Sample | None:
+        return self.samples.pop(0) if self.samples else None
+
+
+def test_pulled_channel_keeps_each_keys_newest_and_validates_it() -> None:
+    keys = KeySpace("t")
+
+    def cmd(robot: str, tick: int) -> _Sample:
+        return _Sample(keys.cmd(robot), encode(Cmd(v=1, robot=robot, tick=tick, linear=0.0, angular=0.0)))
+
+    inbox = Inbox(keys)
+    inbox.pull("cmd", _Fifo([cmd("r0", 1), cmd("r1", 1), cmd("r0", 2), _Sample(keys.cmd("r1"), b"{bad"),
+                             cmd("r0", 3)]), latest_only=True)
+    got = inbox.take_ready(100)
+    assert [(m.robot, m.tick) for _, m in got] == [("r0", 3)]  # r1's newest is the bad one: rejected
+    assert inbox.superseded == 3 and inbox.rejected_total == 1
+    every = Inbox(keys)
+    every.pull("cmd", _Fifo([cmd("r0", 1), cmd("r0", 2)]))
+    assert [m.tick for _, m in every.take_ready(100)] == [1, 2]  # lockstep: all of them, in order
