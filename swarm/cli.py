@@ -60,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("--recording-id")
     lg.add_argument("--rrd-name", default="recording.rrd")
     b = sub.add_parser("bench", help="benchmarks and paper reproduction")
-    b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "all"])
+    b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "load",
+                                          "all"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--trials", type=int)
     b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")

@@ -102,7 +102,7 @@ def format_core(res: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5}
+DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5, "load": 1}
 
 
 def _header(exp: str, seeds: list[int], extra: str = "") -> str:
@@ -154,6 +154,12 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
                                _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/scale_*.yaml`; "
                                        "HGP and the dense whole-arena search are timed side by side on one GP "
                                        "refit from r0's samples of that run."))
+    elif exp == "load":
+        from swarm.experiments import bench_load
+
+        bench_load.report(bench_load.run(folder, seeds), folder, _header(exp, seeds, (
+            " Each trial is one `swarm run ... --set clock=realtime` alone on the machine; per-agent "
+            "numbers come from the agents' own stats files (start-up excluded).")))
     elif exp == "rendezvous":
         rep.report_rendezvous(bench_runs.rendezvous(folder, seeds), folder,
                               _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/rendezvous.yaml` "
