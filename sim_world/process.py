@@ -17,6 +17,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from threadpoolctl import threadpool_limits
+
 from sim_world.core import WorldParams, initial_state, step
 from sim_world.wire import CommandBook, sense_messages, truth_message
 from swarm.inbox import Inbox
@@ -52,6 +54,7 @@ def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: floa
 
 
 def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
+    threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
     keys = KeySpace(sc.name)
     p = WorldParams.from_scenario(sc)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+from threadpoolctl import threadpool_limits
 
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
@@ -111,6 +112,7 @@ class Recorder:
 
 
 def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
+    threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
     # the logger may lag (it drains everything up to the end mark): the clock and the agents
     # come first on a busy machine
