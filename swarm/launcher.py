@@ -82,8 +82,9 @@ class Child:
 
 @dataclass
 class Progress:
-    """Live numbers from the launcher's own zenoh session: ticks and the live relative error as
-    one observer sees it (one robot's estimates only: the launcher must not load a big swarm)."""
+    """Live numbers from the launcher's own zenoh session, read by its main loop: ticks and the
+    live relative error as one observer sees it (one robot's estimates only: the launcher must not
+    load a big swarm)."""
 
     ticks: int
     observer: str = "r0"
@@ -91,35 +92,36 @@ class Progress:
     truth: dict[int, dict[str, tuple[float, float]]] = field(default_factory=dict)
     tick: int = -1
     err: float = float("nan")
-    lock: threading.Lock = field(default_factory=threading.Lock)
 
     def on_truth(self, sample: Any) -> None:
-        try:
-            m = decode(sample.payload.to_bytes(), Truth)
-        except MessageError:  # the agents' inboxes count rejects; the progress bar just skips
+        m = _decoded(sample, Truth)
+        if m is None:
             return
-        with self.lock:
-            if not self.start:
-                self.start = {r: (p.x, p.y, p.theta) for r, p in m.robots.items()}
-            self.truth[m.tick] = {r: (p.x, p.y) for r, p in m.robots.items()}
-            self.tick = max(self.tick, m.tick)
-            for t in [t for t in self.truth if t < m.tick - PROGRESS_TRUTH_TICKS]:
-                del self.truth[t]
+        if not self.start:
+            self.start = {r: (p.x, p.y, p.theta) for r, p in m.robots.items()}
+        self.truth[m.tick] = {r: (p.x, p.y) for r, p in m.robots.items()}
+        self.tick = max(self.tick, m.tick)
+        for t in [t for t in self.truth if t < m.tick - PROGRESS_TRUTH_TICKS]:
+            del self.truth[t]
 
     def on_estimate(self, sample: Any) -> None:
-        try:
-            m = decode(sample.payload.to_bytes(), Estimate)
-        except MessageError:  # the agents' inboxes count rejects; the progress bar just skips
+        m = _decoded(sample, Estimate)
+        tr, st = (self.truth.get(m.tick), self.start.get(m.robot)) if m is not None else (None, None)
+        if m is None or tr is None or st is None or not m.neighbors:
             return
-        with self.lock:
-            tr, st = self.truth.get(m.tick), self.start.get(m.robot)
-            if tr is None or st is None or not m.neighbors:
-                return
-            e2 = [math.dist((n.x, n.y), to_frame(st, *tr[tgt])) ** 2
-                  for tgt, n in m.neighbors.items() if tgt in tr]
-            if e2:
-                e = math.sqrt(sum(e2) / len(e2))
-                self.err = e if math.isnan(self.err) else 0.9 * self.err + 0.1 * e
+        e2 = [math.dist((n.x, n.y), to_frame(st, *tr[tgt])) ** 2
+              for tgt, n in m.neighbors.items() if tgt in tr]
+        if e2:
+            e = math.sqrt(sum(e2) / len(e2))
+            self.err = e if math.isnan(self.err) else 0.9 * self.err + 0.1 * e
+
+
+def _decoded(sample: Any, kind: type[Truth] | type[Estimate]) -> Any:
+    """The message, or None: the agents' inboxes count rejects; the progress bar just skips."""
+    try:
+        return decode(sample.payload.to_bytes(), kind)
+    except MessageError:
+        return None
 
 
 class ProgressView:
