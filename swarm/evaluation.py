@@ -198,8 +198,9 @@ def format_table(s: dict[str, Any]) -> str:
     def f(v: float | None, unit: str = "") -> str:
         return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}{unit}"
 
-    t = Table(title=f"scenario {s['scenario']}  seed {s['seed']}  ticks {s['ticks_completed']}/{s['ticks']}  "
-                    f"robots {s['robots']}  wall {s.get('wall_s', float('nan')):.1f} s", title_justify="left")
+    heading = (f"scenario {s['scenario']}  seed {s['seed']}  ticks {s['ticks_completed']}/{s['ticks']}  "
+               f"robots {s['robots']}  wall {s.get('wall_s', float('nan')):.1f} s")
+    t = Table()
     t.add_column("metric")
     t.add_column("value", justify="right")
     t.add_row("relative RMSE (Euclidean)", f(s["rel_rmse_m"], " m"))
@@ -226,4 +227,4 @@ def format_table(s: dict[str, Any]) -> str:
         t.add_row("peak RSS per agent, max", f"{max(agents):.0f} MB")
     buf = io.StringIO()
     Console(file=buf, width=100, color_system=None, highlight=False).print(t)
-    return buf.getvalue().rstrip()
+    return heading + "\n" + buf.getvalue().rstrip()
