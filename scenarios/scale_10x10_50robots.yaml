@@ -1,5 +1,5 @@
 # Load test (issue on real time at scale): 10 m x 10 m, 50 robots at 10 Hz, AP at the centre.
-# Above 10 robots the processes are clients of one router (network.mode defaults to client).
+# Above 5 robots the processes are clients of one router (network.mode defaults to client).
 name: scale-10x10-50robots
 seed: 7
 ticks: 300

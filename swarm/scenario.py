@@ -127,7 +127,7 @@ class Metrics(_Frozen):
     warmup_ticks: Annotated[int, Field(ge=0)] = 30
 
 
-PEER_MESH_MAX_ROBOTS = 10  # above: clients through a router by default (docs/RESULTS.md, load)
+PEER_MESH_MAX_ROBOTS = 5  # above: clients through a router by default (docs/RESULTS.md, load)
 
 
 class Network(_Frozen):

@@ -5,8 +5,7 @@ the cores with nothing of ours). From its run folder: the agents' cycle p50/p99,
 skipped ticks as a share of ticks, coverage, accuracy, CPU per agent per tick (the whole process,
 start-up excluded, and the main thread's parts), peak RSS per agent, start-up (launch to every
 agent alive), messages per second; and, from ``psutil``, how busy the machine's cores were.
-A 10-robot run through a router and a 25-robot peer mesh run beside the defaults (a mesh up to 10
-robots, clients of a router above), which is what the topology threshold rests on. Each row also
+At 10 and 25 robots both topologies run, which is what the topology threshold rests on. Each row also
 gives the relative RMSE of the same scenario and seed run in lockstep (in-process), so the cost of
 real time in accuracy shows beside its latency.
 """
@@ -28,9 +27,9 @@ from swarm.scenario import load_scenario
 # (label, scenario file, overrides): 30 Hz up to 10 robots, 10 Hz for the big swarms (the issue's)
 CASES: list[tuple[str, str, list[str]]] = [
     ("3 @ 30 Hz", "paper_3robots", []),
-    ("10 @ 30 Hz", "scale_6x5_10robots", []),
+    ("10 @ 30 Hz, peer mesh", "scale_6x5_10robots", ["network.mode=peer"]),
     ("10 @ 30 Hz, router", "scale_6x5_10robots", ["network.mode=client"]),
-    ("25 @ 10 Hz", "scale_10x10_50robots", ["robots.count=25"]),
+    ("25 @ 10 Hz, router", "scale_10x10_50robots", ["robots.count=25", "network.mode=client"]),
     ("25 @ 10 Hz, peer mesh", "scale_10x10_50robots", ["robots.count=25", "network.mode=peer"]),
     ("50 @ 10 Hz", "scale_10x10_50robots", []),
 ]
