@@ -27,6 +27,7 @@ def _net_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-config", metavar="FILE", help="a JSON5 zenoh config file as the base")
     p.add_argument("--log", metavar="FILE", help="log file (default: stderr)")
     p.add_argument("--stats", metavar="FILE", help="write counters as JSON at exit")
+    p.add_argument("--certs", metavar="DIR", help="security.tls: the `swarm certs` folder (default: the scenario's)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,6 +71,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--variants", default="ours,paper,path_loss",
                    help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle)")
     b.add_argument("--out", type=Path, default=Path("results"))
+    ce = sub.add_parser("certs", help="a CA and per-node certificates for mutual TLS")
+    cs = ce.add_subparsers(dest="certs_command", required=True, parser_class=_Parser)
+    ci = cs.add_parser("init", help="a new certificate authority in DIR")
+    ci.add_argument("dir", type=Path)
+    ci.add_argument("--force", action="store_true", help="overwrite an existing CA")
+    cis = cs.add_parser("issue", help="a certificate for node ROLE-ID, signed by DIR's CA")
+    cis.add_argument("dir", type=Path)
+    cis.add_argument("role")
+    cis.add_argument("id")
+    cis.add_argument("--host", action="append", default=[], help="a host name or IP the node is reached at")
+    cis.add_argument("--force", action="store_true", help="overwrite existing files")
     ev = sub.add_parser("evaluate", help="write summary.json for a run folder and print the table")
     ev.add_argument("run_dir", type=Path)
     ev.add_argument("--json", action="store_true", help="print summary.json instead of the table")
@@ -88,11 +100,23 @@ def _scenario(args: argparse.Namespace) -> Scenario:
 
 
 def _endpoints(args: argparse.Namespace, sc: Scenario):
+    import dataclasses
+
     from swarm.transport import endpoints_from
 
     listen = [] if args.listen_none else args.listen
-    return endpoints_from(sc.network, mode=args.mode, listen=listen, connect=args.connect,
-                          config_file=args.zenoh_config)
+    ep = endpoints_from(sc.network, mode=args.mode, listen=listen, connect=args.connect,
+                        config_file=args.zenoh_config)
+    if not sc.security.tls:
+        return ep
+    from swarm.certs import NODE_IDS, node_files
+
+    folder = args.certs or sc.security.certs
+    if folder is None:
+        raise InputError("security.certs: expected a `swarm certs` folder (or --certs DIR) with tls on, got null")
+    role = args.command
+    ident = args.robot if role == "agent" else NODE_IDS[role]
+    return dataclasses.replace(ep, tls=node_files(Path(folder), role, ident))
 
 
 def dispatch(args: argparse.Namespace) -> int:
@@ -108,6 +132,16 @@ def dispatch(args: argparse.Namespace) -> int:
         if args.out is not None and args.out.exists() and any(args.out.iterdir()):
             raise InputError(f"--out: expected a new or empty folder, got {str(args.out)!r} (not empty)")
         return run(sc, args.out, viewer=args.viewer, quiet=args.quiet)
+    if cmd == "certs":
+        from swarm import certs
+
+        if args.certs_command == "init":
+            files = certs.init_ca(args.dir, force=args.force)
+            print(f"CA: {files.cert} (key {files.key}, mode 0600)")
+        else:
+            files = certs.issue(args.dir, args.role, args.id, tuple(args.host), force=args.force)
+            print(f"{certs.common_name(args.role, args.id)}: {files.cert} (key {files.key}, mode 0600)")
+        return 0
     if cmd == "evaluate":
         import json
 

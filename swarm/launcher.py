@@ -27,6 +27,7 @@ import psutil
 import zenoh
 
 from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
+from swarm.certs import NODE_IDS, issue_run, node_files
 from swarm.errors import InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
 from swarm.frames import to_frame
@@ -34,7 +35,7 @@ from swarm.keys import KeySpace
 from swarm.messages import Estimate, Truth, decode
 from swarm.proc import Liveliness, process_usage, write_stats
 from swarm.scenario import Scenario
-from swarm.transport import Endpoints, open_session, resolve_port_zero
+from swarm.transport import Endpoints, as_tls, open_session, resolve_port_zero
 
 STOP_GRACE_S = 5.0
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
@@ -164,6 +165,18 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "swarm.cli", *args]
 
 
+def run_certs(sc: Scenario, out: Path) -> Path | None:
+    """A secure run's certificate folder: the scenario's, or a CA and every node's certificate
+    issued for this run under ``out/certs`` (None without TLS)."""
+    if not sc.security.tls:
+        return None
+    if sc.security.certs is not None:
+        return Path(sc.security.certs)
+    folder = out / "certs"
+    issue_run(folder, sc.robots.ids, sc.name)
+    return folder
+
+
 def refit_budget_ms(sc: Scenario) -> float:
     """Each agent's refit CPU per sample when all of them share this machine: together at most
     ``REFIT_MACHINE_SHARE`` of its cores, and never more than an agent alone would take."""
@@ -172,13 +185,15 @@ def refit_budget_ms(sc: Scenario) -> float:
     return min(REALTIME_REFIT_MS_PER_SAMPLE, per_s * sc.dt / sc.speed)
 
 
-def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str) -> list[Child]:
+def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str,
+         certs: Path | None = None) -> list[Child]:
     logs = out / "logs"
     mode = sc.network.mode
-    common = [str(scenario_file), "--mode", mode]
+    secure = ["--certs", str(certs)] if certs is not None else []
+    common = [str(scenario_file), "--mode", mode, *secure]
     kids: list[Child] = []
     if mode == "client":
-        kids.append(Child("router", _cli("router", str(scenario_file), "--listen", entry,
+        kids.append(Child("router", _cli("router", str(scenario_file), "--listen", entry, *secure,
                                          "--stats", str(logs / "router.stats.json")), logs / "router.log"))
         world_net = ["--connect", entry, "--listen-none"]
     else:
@@ -278,9 +293,10 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     scenario_file = out / "scenario.yaml"
     scenario_file.write_text(sc.to_yaml())
     entry = resolve_port_zero(sc.network.listen)[0]
-    (out / "endpoint").write_text(entry + "\n")
+    certs = run_certs(sc, out)
+    (out / "endpoint").write_text((as_tls(entry) if certs else entry) + "\n")
     recording_id = str(uuid.uuid4())
-    kids = plan(sc, out, scenario_file, entry, recording_id)
+    kids = plan(sc, out, scenario_file, entry, recording_id, certs)
     world = next(k for k in kids if k.name == "world")
     logger = next(k for k in kids if k.name == "logger")
     stopping = threading.Event()
@@ -299,7 +315,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
             rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
             subprocess.Popen([rerun, str(out / "logs" / "logger.rrd")], start_new_session=True)
         keys = KeySpace(sc.name)
-        watch = Endpoints("client" if sc.network.mode == "client" else "peer", (), (entry,), False)
+        watch = Endpoints("client" if sc.network.mode == "client" else "peer", (), (entry,), False,
+                          tls=node_files(certs, "monitor", NODE_IDS["monitor"]) if certs else None)
         with open_session(watch) as session, ProgressView(sc.ticks, quiet) as view:
             # rings: the progress bar wants the newest samples, read in its own time, and must never
             # hold zenoh back

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 
+from swarm.acl import access_control
 from swarm.keys import KeySpace
 from swarm.proc import install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
@@ -14,8 +15,12 @@ log = logging.getLogger("router")
 
 def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     stop = install_stop_handlers()
-    with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file)) as s:
-        token = s.liveliness().declare_token(KeySpace(sc.name).alive("router", "z0"))
+    keys = KeySpace(sc.name)
+    # a secure run: this router is where access control is enforced (swarm.acl)
+    extra = {"access_control": access_control(keys, sc.robots.ids)} if ep.tls is not None else {}
+    with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file,
+                                extra=extra, tls=ep.tls)) as s:
+        token = s.liveliness().declare_token(keys.alive("router", "z0"))
         log.info("router listening on %s", list(ep.listen))
         stop.wait()
         token.undeclare()

@@ -148,6 +148,14 @@ class Network(_Frozen):
         return v
 
 
+class Security(_Frozen):
+    """``tls``: mutual TLS on every link, through a router that enforces per-role access control.
+    ``certs``: the folder of ``swarm certs`` (null: ``swarm run`` issues a run's own under its folder)."""
+
+    tls: bool = False
+    certs: str | None = None
+
+
 class Scenario(_Frozen):
     name: Annotated[str, Field(pattern=r"^[a-z0-9_-]+$", min_length=1, max_length=64)]
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 7
@@ -165,23 +173,29 @@ class Scenario(_Frozen):
     agent: AgentConfig = AgentConfig()
     metrics: Metrics = Metrics()
     network: Network = Network()
+    security: Security = Security()
 
     @model_validator(mode="before")
     @classmethod
     def _topology(cls, data: object) -> object:
         """``network.mode`` left out: a peer mesh up to ``PEER_MESH_MAX_ROBOTS`` robots, clients
-        through a router above (a mesh of N processes keeps N(N-1)/2 links)."""
+        through a router above (a mesh of N processes keeps N(N-1)/2 links); and clients whenever
+        ``security.tls`` is on (the router is where access control is enforced)."""
         if not isinstance(data, dict):
             return data
-        net, robots = data.get("network", {}), data.get("robots", {})
+        net, robots, sec = data.get("network", {}), data.get("robots", {}), data.get("security", {})
         if isinstance(net, dict) and "mode" not in net and isinstance(robots, dict):
             count = robots.get("count", Robots.model_fields["count"].default)
-            if isinstance(count, int) and count > PEER_MESH_MAX_ROBOTS:
+            tls = isinstance(sec, dict) and sec.get("tls") is True
+            if tls or (isinstance(count, int) and count > PEER_MESH_MAX_ROBOTS):
                 return {**data, "network": {**net, "mode": "client"}}
         return data
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
+        if self.security.tls and self.network.mode != "client":
+            raise ValueError("security.tls: expected network.mode client (a zenoh ACL applies only on the "
+                             f"router that enforces it), got {self.network.mode}")
         ids = [ap.id for ap in self.access_points]
         if len(set(ids)) != len(ids):
             raise ValueError(f"access_points: expected unique ids, got {ids}")

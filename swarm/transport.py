@@ -16,6 +16,7 @@ from pathlib import Path
 
 import zenoh
 
+from swarm.certs import NodeFiles
 from swarm.errors import InputError
 from swarm.scenario import Network
 
@@ -37,6 +38,7 @@ class Endpoints:
     multicast: bool = False
     config_file: str | None = None
     extra: dict[str, object] = field(default_factory=dict)
+    tls: NodeFiles | None = None  # mutual TLS with these files; tcp/ locators become tls/
 
 
 def endpoints_from(
@@ -72,8 +74,10 @@ def make_config(ep: Endpoints) -> zenoh.Config:
     if ep.mode not in {"peer", "client", "router"}:
         raise InputError(f"mode: expected peer, client or router, got {ep.mode!r}")
     conf.insert_json5("mode", json.dumps(ep.mode))
-    conf.insert_json5("listen/endpoints", json.dumps(list(ep.listen)))
-    conf.insert_json5("connect/endpoints", json.dumps(list(ep.connect)))
+    conf.insert_json5("listen/endpoints", json.dumps([as_tls(x) if ep.tls else x for x in ep.listen]))
+    conf.insert_json5("connect/endpoints", json.dumps([as_tls(x) if ep.tls else x for x in ep.connect]))
+    if ep.tls is not None:
+        _tls(conf, ep.tls)
     conf.insert_json5("scouting/multicast/enabled", json.dumps(ep.multicast))
     # Retry connecting forever at a short period: the entry node may start after us.
     conf.insert_json5("connect/timeout_ms", "-1")
@@ -81,6 +85,24 @@ def make_config(ep: Endpoints) -> zenoh.Config:
     for key, value in ep.extra.items():
         conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+def as_tls(locator: str) -> str:
+    """``tcp/HOST:PORT`` as ``tls/HOST:PORT`` (other locators unchanged)."""
+    return "tls/" + locator[4:] if locator.startswith("tcp/") else locator
+
+
+def _tls(conf: zenoh.Config, files: NodeFiles) -> None:
+    """Mutual TLS both ways: this node presents its certificate when it listens and when it
+    connects, trusts only the run's CA, and checks the peer's name against the endpoint's host."""
+    for f in (files.ca, files.cert, files.key):
+        if not f.is_file():
+            raise InputError(f"security.certs: expected {f.name} (made by `swarm certs`), got no file {str(f)!r}")
+    tls = {"root_ca_certificate": str(files.ca), "listen_certificate": str(files.cert),
+           "listen_private_key": str(files.key), "connect_certificate": str(files.cert),
+           "connect_private_key": str(files.key), "enable_mtls": True, "verify_name_on_connect": True}
+    for key, value in tls.items():
+        conf.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
 
 
 def open_session(ep: Endpoints) -> zenoh.Session:

@@ -1,0 +1,73 @@
+"""The router's access control for a secure run (zenoh ``access_control``), by role.
+
+Subjects are matched by the common name of the certificate a node presents over mutual TLS
+(``cert_common_names``, see :mod:`swarm.certs`). Default deny; then:
+
+* the world may put ``NS/world/**``, and hears the agents' commands;
+* agent ``rX`` may put only ``NS/agent/rX/**`` and declare only its own liveliness token; it hears
+  its own ``sense`` and every agent's ``gossip``, and nothing else (no ``NS/world/truth``);
+* the logger hears ``NS/world/**`` and the agents' estimates; the monitor (``swarm run``'s progress
+  bar) hears the truth and the estimates; neither puts anything;
+* everyone may follow the liveliness tokens of the run.
+
+A zenoh ACL applies only on the node that configures it: the router enforces this for the clients
+connected to it, which is why a secure run is clients through a router (a peer mesh has no such
+choke point: each peer would have to enforce the whole policy itself).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from swarm.certs import NODE_IDS, common_name
+from swarm.keys import KeySpace
+
+LIVELINESS_IN = ["declare_liveliness_subscriber", "liveliness_query"]
+LIVELINESS_OUT = ["liveliness_token", "reply"]
+
+
+def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> dict[str, Any]:
+    return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys}
+
+
+def _node(name: str, puts: list[str], hears: list[str], token: str, keys: KeySpace) -> list[dict[str, Any]]:
+    """What one subject may do: put ``puts`` (and be told of the subscriptions that want them, which
+    a client needs before it sends: those may be wildcards over every robot), hear ``hears``,
+    declare its liveliness ``token`` and follow the run's liveliness."""
+    rules = [
+        _rule(f"{name}-token", ["liveliness_token"], ["ingress"], [token]),
+        _rule(f"{name}-alive", LIVELINESS_IN, ["ingress"], [keys.alive_all()]),
+        _rule(f"{name}-alive-out", LIVELINESS_OUT, ["egress"], [keys.alive_all()]),
+    ]
+    if puts:
+        wanted = [*puts, keys.all_gossip, keys.all_estimates, keys.all_cmds]
+        rules += [_rule(f"{name}-put", ["put"], ["ingress"], puts),
+                  _rule(f"{name}-put-interest", ["declare_subscriber"], ["egress"], wanted)]
+    if hears:
+        rules += [_rule(f"{name}-hear", ["declare_subscriber"], ["ingress"], hears),
+                  _rule(f"{name}-hear-out", ["put"], ["egress"], hears)]
+    return rules
+
+
+def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
+    """The ``access_control`` section of the router's zenoh config."""
+    ns = keys.ns
+    nodes: dict[str, tuple[list[str], list[str], str]] = {
+        common_name("world", NODE_IDS["world"]): ([f"{ns}/world/**"], [keys.all_cmds],
+                                                   keys.alive("world", NODE_IDS["world"])),
+        common_name("logger", NODE_IDS["logger"]): ([], [f"{ns}/world/**", keys.all_estimates],
+                                                     keys.alive("logger", NODE_IDS["logger"])),
+        common_name("monitor", NODE_IDS["monitor"]): ([], [keys.truth, keys.all_estimates],
+                                                       f"{ns}/alive/monitor/{NODE_IDS['monitor']}"),
+    }
+    for rid in robots:
+        nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip],
+                                            keys.alive("agent", rid))
+    rules, subjects, policies = [], [], []
+    for name, (puts, hears, token) in nodes.items():
+        mine = _node(name, puts, hears, token, keys)
+        rules += mine
+        subjects.append({"id": name, "cert_common_names": [name]})
+        policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
