@@ -74,6 +74,7 @@ class AgentLoop:
         self.deadline = 0.0
         self.last_counted_seq = 0
         self.viz_tick = -1
+        self.source: bytes | None = None
         self.cpu_at_first_sense: float | None = None  # start-up (imports, session) excluded
         self.main_cpu_at_first_sense = 0.0
         self.cpu = CpuParts()
@@ -82,7 +83,8 @@ class AgentLoop:
     def put(self, name: str, msg: object) -> int:
         self.cpu.mark(None)
         payload = encode(msg)  # type: ignore[arg-type]
-        self.pubs[name].put(payload)  # type: ignore[attr-defined]
+        # gossip carries this session's id: receivers notice two sessions speaking for one robot
+        self.pubs[name].put(payload, attachment=self.source if name == "gossip" else None)  # type: ignore[attr-defined]
         self.cpu.mark("publish")
         self.stats["sent"] += 1
         return len(payload)
@@ -167,6 +169,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 "estimate": declare_pub(session, keys.estimate(robot)),
                 "cmd": declare_pub(session, keys.cmd(robot))}
         loop = AgentLoop(core, pubs, opts, viz)
+        loop.source = str(session.info.zid()).encode()
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
                 declare_pulled(session, keys.all_gossip, remote_only=True)]
@@ -201,7 +204,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         run_cpu = time.process_time() - (loop.cpu_at_first_sense or time.process_time())
         main_cpu = time.thread_time() - loop.main_cpu_at_first_sense if loop.cpu_at_first_sense else 0.0
         stats = loop.stats | {"cpu_run_s": round(run_cpu, 4), "cpu_run_main_s": round(main_cpu, 4),
-                              "received": inbox.received,
+                              "received": inbox.received, "second_sources": sum(inbox.second_sources.values()),
                               "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),

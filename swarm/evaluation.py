@@ -142,6 +142,7 @@ def collect_stats(run: Path) -> dict[str, Any]:
     hand-started processes too, given ``--stats logs/<name>.stats.json``)."""
     stats: dict[str, Any] = {"messages": {"sent": 0, "received": 0, "rejected": 0}, "deadline_misses": 0,
                              "overruns": 0, "skipped_ticks": 0, "gossip_bytes": 0, "gossip_count": 0,
+                             "second_sources": 0,
                              "cpu_s": {}, "rss_mb": {}}
     for f in sorted((run / "logs").glob("*.stats.json")):
         name = f.name.removesuffix(".stats.json")
@@ -154,7 +155,7 @@ def collect_stats(run: Path) -> dict[str, Any]:
             continue
         for k in ("sent", "received", "rejected"):
             stats["messages"][k] += int(d.get(k, 0))
-        for k in ("deadline_misses", "overruns", "skipped_ticks", "gossip_bytes", "gossip_count"):
+        for k in ("deadline_misses", "overruns", "skipped_ticks", "gossip_bytes", "gossip_count", "second_sources"):
             stats[k] += int(d.get(k, 0))
         if name == "world":
             stats["world"] = d
@@ -176,6 +177,7 @@ def summarize(run: Path) -> dict[str, Any]:
         gossip_bytes_mean=(st["gossip_bytes"] / st["gossip_count"]) if st["gossip_count"] else float("nan"),
         messages=st["messages"], deadline_misses=st["deadline_misses"], overruns=st["overruns"],
         skipped_ticks=st["skipped_ticks"], cpu_s=st["cpu_s"], rss_mb=st["rss_mb"], wall_s=wall,
+        second_sources=st["second_sources"],  # beyond SPEC: gossip heard from two sessions for one robot
     )
     if "startup_s" in st.get("launcher", {}):
         summary["startup_s"] = st["launcher"]["startup_s"]  # beyond SPEC: launch to every agent alive

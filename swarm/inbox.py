@@ -37,6 +37,18 @@ class Raw:
     channel: str
     key: str
     payload: bytes
+    source: bytes | None = None  # the sender's zenoh session id, from the sample's attachment
+
+
+def _source(sample: Any) -> bytes | None:
+    att = getattr(sample, "attachment", None)
+    return att.to_bytes() if att is not None else None
+
+
+# Without TLS nothing proves who sent a message, but two zenoh sessions speaking for one robot at
+# the same time are visible: each agent attaches its session id to its gossip.
+SOURCE_TRACKED = ("gossip",)
+SOURCE_WINDOW_S = 5.0
 
 
 class RateLimitedLog:
@@ -63,6 +75,10 @@ class RateLimitedLog:
             self.suppressed += 1
 
 
+def _hex(source: bytes | None) -> str:
+    return source.hex()[:12] if source else "none"
+
+
 class Inbox:
     """Thread-safe queue of raw samples plus validation and counters."""
 
@@ -74,6 +90,8 @@ class Inbox:
         self.rejected: Counter[str] = Counter()
         self._warn = RateLimitedLog(log)
         self._pulls: list[tuple[str, Any, bool]] = []
+        self._sources: dict[str, tuple[bytes | None, float]] = {}
+        self.second_sources: Counter[str] = Counter()
         self.superseded = 0
 
     def callback(self, channel: str):
@@ -81,7 +99,7 @@ class Inbox:
 
         def on_sample(sample: Any) -> None:
             try:
-                self._q.put_nowait(Raw(channel, str(sample.key_expr), sample.payload.to_bytes()))
+                self._q.put_nowait(Raw(channel, str(sample.key_expr), sample.payload.to_bytes(), _source(sample)))
             except queue.Full:
                 with self._lock:
                     self.rejected["overflow"] += 1
@@ -107,7 +125,21 @@ class Inbox:
             self.rejected[raw.channel] += 1
             self._warn.warning("rejected %s on %s: %s", raw.channel, raw.key, exc)
             return None
+        if raw.channel in SOURCE_TRACKED:
+            self._check_source(msg.robot, raw.source)  # type: ignore[union-attr]
         return msg
+
+    def _check_source(self, robot: str, source: bytes | None) -> None:
+        """Count (and rate-limit-log) a robot heard from two sessions within ``SOURCE_WINDOW_S``
+        (a restarted agent's new session, after a silence, is not a second source)."""
+        now = time.monotonic()
+        seen = self._sources.get(robot)
+        if seen is not None and seen[0] != source and now - seen[1] < SOURCE_WINDOW_S:
+            self.second_sources[robot] += 1
+            self._warn.warning("%s: gossip from a second source (session %s, was %s): another node speaks "
+                               "for this robot", robot, _hex(source), _hex(seen[0]))
+        if seen is None or seen[0] == source or now - seen[1] >= SOURCE_WINDOW_S:
+            self._sources[robot] = (source, now)
 
     def take(self, timeout: float | None) -> tuple[str, Message] | None:
         """Next valid message as ``(channel, message)``, or None on timeout/rejection."""
@@ -140,7 +172,7 @@ class Inbox:
                 sample = sub.try_recv()
                 if sample is None:
                     break
-                got.append(Raw(channel, str(sample.key_expr), sample.payload.to_bytes()))
+                got.append(Raw(channel, str(sample.key_expr), sample.payload.to_bytes(), _source(sample)))
             if latest_only:
                 newest = {r.key: r for r in got}  # a publisher's samples arrive in order
                 self.superseded += len(got) - len(newest)

@@ -60,3 +60,26 @@ def test_pulled_channel_keeps_each_keys_newest_and_validates_it() -> None:
     every = Inbox(keys)
     every.pull("cmd", _Fifo([cmd("r0", 1), cmd("r0", 2)]))
     assert [m.tick for _, m in every.take_ready(100)] == [1, 2]  # lockstep: all of them, in order
+
+
+def test_two_sessions_speaking_for_one_robot_are_counted(monkeypatch) -> None:
+    import swarm.inbox as inbox_mod
+    from swarm.inbox import SOURCE_WINDOW_S, Raw
+    from swarm.messages import Gossip, Pose
+
+    keys = KeySpace("t")
+    now = [100.0]
+    monkeypatch.setattr(inbox_mod.time, "monotonic", lambda: now[0])
+
+    def gossip(seq: int, source: bytes | None) -> Raw:
+        g = Gossip(v=1, robot="r1", seq=seq, tick=seq, ap={}, pose=Pose(x=0.0, y=0.0, theta=0.0), frame_heading=0.0)
+        return Raw("gossip", keys.gossip("r1"), encode(g), source)
+
+    inbox = Inbox(keys)
+    assert inbox.validate(gossip(1, b"aaa")) is not None
+    assert inbox.validate(gossip(2, b"aaa")) is not None and not inbox.second_sources
+    assert inbox.validate(gossip(3, b"bbb")) is not None  # kept: nothing says which one is real
+    assert inbox.validate(gossip(4, None)) is not None  # no session id at all is another source too
+    assert inbox.second_sources["r1"] == 2
+    now[0] += SOURCE_WINDOW_S + 1.0  # a restarted agent's new session, after a silence
+    assert inbox.validate(gossip(5, b"ccc")) is not None and inbox.second_sources["r1"] == 2

@@ -1,0 +1,176 @@
+"""Secure swarm: certificates, mutual TLS and the router's access control, on loopback with a real
+``swarm router`` process and real zenoh client sessions."""
+
+from __future__ import annotations
+
+import json
+import stat
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from swarm.certs import common_name, issue, issue_run, node_files
+from swarm.keys import KeySpace
+from swarm.transport import Endpoints, free_tcp_locator, make_config
+from tests.conftest import SCENARIOS
+
+PAPER = SCENARIOS / "paper_3robots.yaml"
+KEYS = KeySpace("paper-3robots")
+JOIN_TIMEOUT_MS = 3000
+WAIT_S = 20.0
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "swarm.cli", *args], capture_output=True, text=True,
+                          timeout=60, check=False)
+
+
+def test_certs_cli_writes_private_keys_0600_and_never_overwrites(tmp_path: Path) -> None:
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
+    ca = tmp_path / "ca"
+    assert _cli("certs", "init", str(ca)).returncode == 0
+    res = _cli("certs", "issue", str(ca), "agent", "r1", "--host", "10.0.0.7")
+    assert res.returncode == 0, res.stderr
+    for key in (ca / "ca.key", ca / "agent-r1.key"):
+        assert stat.S_IMODE(key.stat().st_mode) == 0o600
+    cert = x509.load_pem_x509_certificate((ca / "agent-r1.crt").read_bytes())
+    assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "agent-r1"
+    sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "localhost" in sans.get_values_for_type(x509.DNSName)
+    assert {str(ip) for ip in sans.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "10.0.0.7"}
+    before = (ca / "agent-r1.crt").read_bytes()
+    again = _cli("certs", "issue", str(ca), "agent", "r1")
+    assert again.returncode == 2 and "--force" in again.stderr
+    assert (ca / "agent-r1.crt").read_bytes() == before  # nothing touched
+    assert _cli("certs", "init", str(ca)).returncode == 2
+    assert _cli("certs", "issue", str(ca), "agent", "r1", "--force").returncode == 0
+    bad = _cli("certs", "issue", str(ca), "admin", "x")
+    assert bad.returncode == 2 and "ROLE" in bad.stderr
+
+
+@pytest.fixture(scope="module")
+def secure_router(tmp_path_factory) -> Iterator[tuple[str, Path]]:
+    folder = tmp_path_factory.mktemp("certs")
+    issue_run(folder, ["r0", "r1", "r2"], "test")
+    entry = free_tcp_locator()
+    log = (folder / "router.log").open("w")
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", str(PAPER), "--set", "security.tls=true",
+                             "--certs", str(folder), "--listen", entry], stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield entry, folder
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+        log.close()
+
+
+def _session(entry: str, files: object | None) -> zenoh.Session:
+    """A client of the router; joining fails fast instead of retrying forever."""
+    conf = make_config(Endpoints("client", (), (entry,), False, tls=files))  # type: ignore[arg-type]
+    if files is None:  # a plain client still speaks to the TLS endpoint
+        conf.insert_json5("connect/endpoints", json.dumps(["tls/" + entry[4:]]))
+    conf.insert_json5("connect/timeout_ms", str(JOIN_TIMEOUT_MS))
+    conf.insert_json5("connect/exit_on_failure", "true")
+    return zenoh.open(conf)
+
+
+def _as(entry: str, folder: Path, role: str, ident: str) -> zenoh.Session:
+    return _session(entry, node_files(folder, role, ident))
+
+
+class Heard:
+    """Payloads heard on a key expression, with an event for the one that ends a test."""
+
+    def __init__(self, session: zenoh.Session, key: str, last: bytes) -> None:
+        self.got: list[tuple[str, bytes]] = []
+        self.done = threading.Event()
+        self._last = last
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        self.got.append((str(sample.key_expr), payload))
+        if payload == self._last:
+            self.done.set()
+
+
+def _wait_until_heard(pub: zenoh.Session, key: str, payload: bytes, heard: Heard) -> None:
+    """Put ``payload`` on ``key`` until ``heard`` has it (subscriptions take a moment to reach the
+    router); everything the same session put before it has then arrived too, in order."""
+    for _ in range(int(WAIT_S / 0.2)):
+        pub.put(key, payload)
+        if heard.done.wait(0.2):
+            return
+    raise AssertionError(f"{key}: the allowed message never arrived")
+
+
+def test_a_node_without_a_certificate_cannot_join(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "agent", "r0"):
+        pass  # the same endpoint takes a node with the run's certificate
+    with pytest.raises(zenoh.ZError):
+        _session(entry, None)
+
+
+def test_a_certificate_from_another_ca_cannot_join(secure_router: tuple[str, Path], tmp_path: Path) -> None:
+    entry, _ = secure_router
+    issue_run(tmp_path, ["r1"], "intruder")  # the same names, a CA the router does not trust
+    with pytest.raises(zenoh.ZError):
+        _as(entry, tmp_path, "agent", "r1")
+
+
+def test_agent_r1_puts_only_its_own_keys(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "agent", "r1") as r1, _as(entry, folder, "agent", "r0") as r0, \
+            _as(entry, folder, "logger", "l0") as logger:
+        gossip = Heard(r0, KEYS.all_gossip, b"done")
+        world = Heard(logger, f"{KEYS.ns}/world/**", b"never")
+        for key in (KEYS.gossip("r2"), KEYS.truth, KEYS.sense("r0"), KEYS.cmd("r2")):
+            r1.put(key, b"forged")
+        _wait_until_heard(r1, KEYS.gossip("r1"), b"done", gossip)
+        assert {k for k, _ in gossip.got} == {KEYS.gossip("r1")}  # r2's gossip was never forged
+        assert world.got == []  # nothing of r1's reached NS/world/**
+
+
+def test_agents_receive_no_truth(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "world", "w0") as world, _as(entry, folder, "agent", "r0") as r0, \
+            _as(entry, folder, "logger", "l0") as logger:
+        truth_at_agent = Heard(r0, KEYS.truth, b"never")
+        sense = Heard(r0, KEYS.sense("r0"), b"sense")
+        truth_at_logger = Heard(logger, KEYS.truth, b"truth")
+        _wait_until_heard(world, KEYS.truth, b"truth", truth_at_logger)  # the logger may hear it
+        _wait_until_heard(world, KEYS.sense("r0"), b"sense", sense)  # r0 hears its own sense ...
+        assert truth_at_agent.got == []  # ... and never the truth put before it
+
+
+@pytest.mark.integration
+def test_secure_run_gives_exactly_the_estimates_of_a_plain_run(tmp_path: Path) -> None:
+    outs = {}
+    for name, sets in (("plain", []), ("secure", ["security.tls=true"])):
+        out = tmp_path / name
+        args = [sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet",
+                "--set", "ticks=60", "--set", "metrics.warmup_ticks=5"]
+        for s in sets:
+            args += ["--set", s]
+        res = subprocess.run(args, capture_output=True, text=True, timeout=400, check=False)
+        assert res.returncode == 0, res.stderr
+        outs[name] = out
+    assert (outs["secure"] / "endpoint").read_text().startswith("tls/")
+    assert (outs["secure"] / "certs" / f"{common_name('agent', 'r0')}.key").exists()
+    for f in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
+        assert (outs["plain"] / f).read_bytes() == (outs["secure"] / f).read_bytes(), f
+
+
+def test_issue_refuses_a_folder_without_a_ca(tmp_path: Path) -> None:
+    from swarm.errors import InputError
+
+    with pytest.raises(InputError, match="swarm certs init"):
+        issue(tmp_path, "agent", "r0")
