@@ -174,3 +174,24 @@ def test_issue_refuses_a_folder_without_a_ca(tmp_path: Path) -> None:
 
     with pytest.raises(InputError, match="swarm certs init"):
         issue(tmp_path, "agent", "r0")
+
+
+def test_agent_r1_declares_only_its_own_liveliness_token(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "agent", "r1") as r1, _as(entry, folder, "logger", "l0") as logger:
+        seen: list[str] = []
+        mine = threading.Event()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            seen.append(str(sample.key_expr))
+            if str(sample.key_expr) == KEYS.alive("agent", "r1"):
+                mine.set()
+
+        sub = logger.liveliness().declare_subscriber(KEYS.alive_all(), on_token)
+        forged = r1.liveliness().declare_token(KEYS.alive("agent", "r2"))
+        own = r1.liveliness().declare_token(KEYS.alive("agent", "r1"))
+        assert mine.wait(WAIT_S), seen
+        assert KEYS.alive("agent", "r2") not in seen
+        own.undeclare()
+        forged.undeclare()
+        sub.undeclare()
