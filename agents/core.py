@@ -20,6 +20,7 @@ from agents.channel import fused_prior
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.realtime import GOSSIP_BUDGET_PER_S
 from agents.relative import FrameView, RelativeFix, locate_neighbors
+from swarm.faults import gossip_sent_at
 from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing, sym2
 from swarm.scenario import Scenario
 
@@ -93,6 +94,7 @@ class AgentCore:
         self._gossip: Gossip | None = None
         self._result: tuple[Estimate, Cmd] | None = None
         self._wire_cache: dict[str, tuple[ApFix, ApEstimate, ChannelSummary | None]] = {}
+        self._made: dict[int, Gossip] = {}  # own gossip by tick
         # real time: each agent gossips every k-th tick (staggered by robot), k chosen so every
         # agent takes in at most GOSSIP_BUDGET_PER_S gossips a second: gossip traffic grows as
         # N^2, and a peer's pose k ticks old costs k * max_speed * dt of error at most
@@ -120,11 +122,22 @@ class AgentCore:
         self._gossip = Gossip(v=1, robot=self.robot, seq=self.seq, tick=s.tick, ap=self._ap_dict(),
                               pose=pose, frame_heading=round(self.heading.mean, 5),
                               channel=self._channel_dict())
+        self._made[s.tick] = self._gossip  # kept while a delayed send may still want it
+        for t in [t for t in self._made if t < s.tick - self.sc.faults.gossip_delay_ticks]:
+            del self._made[t]
         return self._gossip
 
     def gossip_due(self, tick: int) -> bool:
         """Whether this tick's gossip is sent (always in lockstep)."""
         return (tick + self.index) % self.gossip_every == 0
+
+    def outgoing(self, tick: int) -> Gossip | None:
+        """The gossip to publish at ``tick``: this tick's, or with ``faults.gossip_delay_ticks`` an
+        older one; None when the fault model drops it or the real-time budget skips the tick."""
+        made = gossip_sent_at(self.sc.faults, self.sc.seed, self.index, tick)
+        if made is None or not self.gossip_due(tick):
+            return None
+        return self._made.get(made)
 
     def absorb(self, s: Sense) -> bool:
         """Real time, behind: learn from tick ``s.tick``'s sample but neither estimate nor gossip
@@ -208,9 +221,15 @@ class AgentCore:
         """Live peers (or the ``expected`` ones) whose gossip for ``tick`` has not arrived."""
         names = set(expected or ()) | {r for r, p in self.peers.items() if p.alive}
         names.discard(self.robot)
-        return {r for r in names
-                if not (r in self.peers and self.peers[r].alive and tick in self.peers[r].by_tick)
-                and (r not in self.peers or self.peers[r].alive)}
+        out = set()
+        for r in names:
+            if r in self.peers and not self.peers[r].alive:
+                continue
+            # the fault model says which gossip r sends at this tick (none: do not wait for it)
+            made = gossip_sent_at(self.sc.faults, self.sc.seed, _robot_index(r), tick)
+            if made is not None and not (r in self.peers and made in self.peers[r].by_tick):
+                out.add(r)
+        return out
 
     def _peer_gossip(self, tick: int, peer: PeerState) -> Gossip | None:
         if self.lockstep and tick in peer.by_tick:

@@ -116,9 +116,10 @@ class AgentLoop:
         self.cpu.mark("sense")
         if gossip is None:
             return
-        size = self.put("gossip", gossip) if self.core.gossip_due(msg.tick) else 0
-        if size and gossip.seq > self.last_counted_seq:
-            self.last_counted_seq = gossip.seq
+        out = self.core.outgoing(msg.tick)  # faults and the real-time budget decide what goes out
+        size = self.put("gossip", out) if out is not None else 0
+        if out is not None and out.seq > self.last_counted_seq:
+            self.last_counted_seq = out.seq
             self.stats["gossip_bytes"] += size
             self.stats["gossip_count"] += 1
         if self.viz is not None and msg.tick % self.opts.map_every == 0 and msg.tick > self.viz_tick:
@@ -155,7 +156,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     # the refit worker hands the GIL back often, so a cycle never waits a whole default 5 ms slice
     sys.setswitchinterval(GIL_SWITCH_S)
     stop = install_stop_handlers()
-    keys = KeySpace(sc.name)
+    keys = KeySpace(sc.ns_name)
     core = AgentCore(robot, sc, background=opts.background_refit, refit_budget_ms=opts.refit_budget_ms)
     inbox = Inbox(keys)
     expected = set(sc.robots.ids) - {robot}

@@ -21,6 +21,7 @@ from threadpoolctl import threadpool_limits
 
 from sim_world.core import WorldParams, initial_state, step
 from sim_world.wire import CommandBook, sense_messages, truth_message
+from swarm.faults import delivered_senses
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import End, encode
@@ -56,13 +57,14 @@ def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: floa
 def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
-    keys = KeySpace(sc.name)
+    keys = KeySpace(sc.ns_name)
     p = WorldParams.from_scenario(sc)
     state = initial_state(p)
     inbox = Inbox(keys)
     book = CommandBook(p)
     lockstep = sc.clock == "lockstep"
-    stats = {"sent": 0, "deadline_misses": 0, "overruns": 0, "ticks_completed": 0, "resends": 0}
+    stats = {"sent": 0, "deadline_misses": 0, "overruns": 0, "ticks_completed": 0, "resends": 0,
+             "senses_dropped": 0}
     with open_session(ep) as session:
         sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}
         truth_pub = declare_pub(session, keys.truth)
@@ -93,7 +95,8 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                 break
             book.reset(tick, keep_latest=not lockstep)
             truth_pub.put(encode(truth_message(state, p)))
-            senses = sense_messages(state, p)
+            senses = delivered_senses(sense_messages(state, p), sc, tick)
+            stats["senses_dropped"] += len(p.robot_ids) - len(senses)
             payloads = {m.robot: encode(m) for m in senses}
             for rid, pl in payloads.items():
                 sense_pubs[rid].put(pl)
@@ -102,7 +105,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                 deadline = time.monotonic() + opts.deadline_s
                 last_send = time.monotonic()
                 while not stop.is_set():
-                    live = alive.alive("agent") & want
+                    live = alive.alive("agent") & set(payloads)  # a robot whose sense was lost sends nothing
                     if live <= book.have:
                         break
                     now = time.monotonic()

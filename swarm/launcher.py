@@ -314,7 +314,7 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
         if viewer:
             rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
             subprocess.Popen([rerun, str(out / "logs" / "logger.rrd")], start_new_session=True)
-        keys = KeySpace(sc.name)
+        keys = KeySpace(sc.ns_name)
         watch = Endpoints("client" if sc.network.mode == "client" else "peer", (), (entry,), False,
                           tls=node_files(certs, "monitor", NODE_IDS["monitor"]) if certs else None)
         with open_session(watch) as session, ProgressView(sc.ticks, quiet) as view:

@@ -22,6 +22,7 @@ import numpy as np
 import rerun as rr
 from threadpoolctl import threadpool_limits
 
+from swarm.faults import sense_lost
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import End, Estimate, Sense, Truth
@@ -104,7 +105,9 @@ class Recorder:
         if self.end is None:
             return set(self.sc.robots.ids)
         last = self.end.ticks_completed - 1
-        return {r for r in alive_agents & set(self.sc.robots.ids) if (r, last) not in self.est_seen}
+        # a robot whose last sense the fault model dropped never estimates the last tick
+        return {r for r in alive_agents & set(self.sc.robots.ids) if (r, last) not in self.est_seen
+                and not sense_lost(self.sc.faults, self.sc.seed, int(r[1:]), last)}
 
     def close(self) -> None:
         self.view.close()
@@ -118,7 +121,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     # come first on a busy machine
     os.nice(LOGGER_NICE)
     out.mkdir(parents=True, exist_ok=True)
-    keys = KeySpace(sc.name)
+    keys = KeySpace(sc.ns_name)
     inbox = Inbox(keys, maxsize=0)  # unbounded: a slow logger falls behind, it never drops
     rec = open_recording(str(out / opts.rrd_name), opts.recording_id or str(uuid.uuid4()))
     recorder = Recorder(sc, out, rec)

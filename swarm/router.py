@@ -15,7 +15,7 @@ log = logging.getLogger("router")
 
 def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     stop = install_stop_handlers()
-    keys = KeySpace(sc.name)
+    keys = KeySpace(sc.ns_name)
     # a secure run: this router is where access control is enforced (swarm.acl)
     extra = {"access_control": access_control(keys, sc.robots.ids)} if ep.tls is not None else {}
     with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file,

@@ -135,6 +135,8 @@ class Network(_Frozen):
     listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     connect: list[str] = Field(default_factory=list)
     multicast: bool = False
+    # zenoh key prefix swarm/<namespace>; null = the scenario name (two runs on one router keep apart)
+    namespace: Annotated[str, Field(pattern=r"^[a-z0-9_-]+$", min_length=1, max_length=64)] | None = None
 
     @field_validator("listen", "connect")
     @classmethod
@@ -146,6 +148,18 @@ class Network(_Frozen):
             if not rest:
                 raise ValueError(f"expected an address after {proto}/, got {loc!r}")
         return v
+
+
+Probability = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class Faults(_Frozen):
+    """Link faults injected by the sending side, drawn from the run's seed (reproducible; see
+    :mod:`sim_world.faults`): this kernel has no netem, and a reproducible fault is testable."""
+
+    gossip_drop: Probability = 0.0  # a gossip message is not sent
+    gossip_delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0  # gossip held back this many ticks
+    sense_drop: Probability = 0.0  # a robot's sense sample is lost
 
 
 class Security(_Frozen):
@@ -173,6 +187,7 @@ class Scenario(_Frozen):
     agent: AgentConfig = AgentConfig()
     metrics: Metrics = Metrics()
     network: Network = Network()
+    faults: Faults = Faults()
     security: Security = Security()
 
     @model_validator(mode="before")
@@ -215,7 +230,12 @@ class Scenario(_Frozen):
 
     @property
     def namespace(self) -> str:
-        return f"swarm/{self.name}"
+        return f"swarm/{self.ns_name}"
+
+    @property
+    def ns_name(self) -> str:
+        """The key space's name: ``network.namespace``, or the scenario's name."""
+        return self.network.namespace or self.name
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)

@@ -18,6 +18,7 @@ from threadpoolctl import threadpool_limits
 from agents.core import AgentCore
 from sim_world.core import WorldParams, initial_state, step
 from sim_world.wire import CommandBook, sense_messages, truth_message
+from swarm.faults import delivered_senses
 from swarm.messages import Cmd, Estimate, Gossip, Sense, Truth, decode, encode
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
@@ -68,29 +69,33 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
             truth = decode(_wire(truth_message(state, p)), Truth)
             truths.append(truth)
             gossips: list[bytes] = []
-            for s in sense_messages(state, p):
+            sensed: list[str] = []
+            for s in delivered_senses(sense_messages(state, p), sc, tick):
                 sense = decode(_wire(s), Sense)
                 if files:
                     files.sense(sense)
-                g = cores[sense.robot].on_sense(sense)
-                if g is not None:
-                    gossips.append(_wire(g))
+                cores[sense.robot].on_sense(sense)
+                sensed.append(sense.robot)
+                out = cores[sense.robot].outgoing(tick)  # what the agent publishes (faults applied)
+                if out is not None:
+                    gossips.append(_wire(out))
             gossip_bytes += [len(g) for g in gossips]
             for raw in gossips:
                 g = decode(raw, Gossip)
                 for rid, core in cores.items():
                     if rid != g.robot:
                         core.on_gossip(g)
-            for rid in p.robot_ids:
+            done: list[Estimate] = []
+            for rid in sensed:  # a robot whose sense was lost does nothing this tick
                 est, cmd = cores[rid].finish(tick)
-                est = decode(_wire(est), Estimate)
+                done.append(decode(_wire(est), Estimate))
                 cmd = decode(_wire(cmd), Cmd)
-                estimates.append(est)
                 commands.append(cmd)
                 book.offer(cmd, lockstep=True)
+            estimates += done
             if files:
                 files.truth(truth)
-                for e in estimates[-len(p.robot_ids):]:
+                for e in done:
                     files.estimate(e)
             if on_tick is not None:
                 on_tick(tick, cores)

@@ -80,3 +80,16 @@ def test_topology_default_follows_the_robot_count() -> None:
     assert parse_scenario(big).network.mode == "client"  # clients through a router above the threshold
     assert parse_scenario(big + "network: {mode: peer}\n").network.mode == "peer"  # an explicit choice stands
     assert parse_scenario("name: x", [f"robots.count={PEER_MESH_MAX_ROBOTS + 1}"]).network.mode == "client"
+
+
+def test_namespace_defaults_to_the_scenario_name_and_keeps_runs_apart() -> None:
+    from swarm.keys import KeySpace
+
+    sc = parse_scenario("name: lab")
+    assert sc.ns_name == "lab" and sc.namespace == "swarm/lab"
+    other = parse_scenario("name: lab\nnetwork: {namespace: lab-b}\n")
+    assert KeySpace(other.ns_name).gossip("r1") == "swarm/lab-b/agent/r1/gossip"
+    with pytest.raises(ScenarioError, match="network.namespace"):
+        parse_scenario("name: lab\nnetwork: {namespace: 'Bad/Name'}\n")
+    with pytest.raises(ScenarioError, match="faults.gossip_drop"):
+        parse_scenario("name: lab\nfaults: {gossip_drop: 1.5}\n")

@@ -1,0 +1,42 @@
+"""Link faults of a run (scenario ``faults``), as pure functions of (seed, robot, tick).
+
+The sending side applies them (the world drops senses, an agent drops or delays its gossip), and
+because every draw is a function of the run's seed, the robot and the tick, a receiver can tell
+in lockstep which messages will never come and does not wait for them: a faulty lockstep run is as
+reproducible as a clean one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm.messages import Sense
+from swarm.scenario import Faults, Scenario
+
+SENSE_STREAM = 101
+GOSSIP_STREAM = 102
+
+
+def _lost(seed: int, stream: int, robot: int, tick: int, p: float) -> bool:
+    if p <= 0.0:
+        return False
+    return bool(np.random.default_rng([seed, stream, robot, tick]).random() < p)
+
+
+def sense_lost(f: Faults, seed: int, robot: int, tick: int) -> bool:
+    """Whether robot ``robot``'s sense sample of ``tick`` is lost (never published)."""
+    return _lost(seed, SENSE_STREAM, robot, tick, f.sense_drop)
+
+
+def gossip_sent_at(f: Faults, seed: int, robot: int, tick: int) -> int | None:
+    """The tick of the gossip robot ``robot`` publishes at ``tick`` (``tick - gossip_delay_ticks``),
+    or None: nothing that early, its sense of either tick lost, or that gossip dropped."""
+    made = tick - f.gossip_delay_ticks
+    if made < 0 or sense_lost(f, seed, robot, tick) or sense_lost(f, seed, robot, made):
+        return None
+    return None if _lost(seed, GOSSIP_STREAM, robot, made, f.gossip_drop) else made
+
+
+def delivered_senses(senses: list[Sense], sc: Scenario, tick: int) -> list[Sense]:
+    """The senses of a tick that ``faults.sense_drop`` leaves (the world never publishes the rest)."""
+    return [m for m in senses if not sense_lost(sc.faults, sc.seed, int(m.robot[1:]), tick)]
