@@ -89,7 +89,7 @@ def test_namespace_defaults_to_the_scenario_name_and_keeps_runs_apart() -> None:
     assert sc.ns_name == "lab" and sc.namespace == "swarm/lab"
     other = parse_scenario("name: lab\nnetwork: {namespace: lab-b}\n")
     assert KeySpace(other.ns_name).gossip("r1") == "swarm/lab-b/agent/r1/gossip"
-    with pytest.raises(ScenarioError, match="network.namespace"):
+    with pytest.raises(ScenarioError, match=r"network\.namespace"):
         parse_scenario("name: lab\nnetwork: {namespace: 'Bad/Name'}\n")
-    with pytest.raises(ScenarioError, match="faults.gossip_drop"):
+    with pytest.raises(ScenarioError, match=r"faults\.gossip_drop"):
         parse_scenario("name: lab\nfaults: {gossip_drop: 1.5}\n")
