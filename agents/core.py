@@ -21,7 +21,19 @@ from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.realtime import GOSSIP_BUDGET_PER_S
 from agents.relative import FrameView, RelativeFix, locate_neighbors
 from swarm.faults import gossip_sent_at
-from swarm.messages import ApEstimate, ChannelSummary, Cmd, Estimate, Gossip, Neighbor, Pose, Sense, Timing, sym2
+from swarm.messages import (
+    ApEstimate,
+    ChannelSummary,
+    Cmd,
+    Estimate,
+    Gossip,
+    Neighbor,
+    Pose,
+    Sense,
+    Sym2,
+    Timing,
+    sym2,
+)
 from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
@@ -253,7 +265,8 @@ class AgentCore:
         fixes = locate_neighbors(me, views) if me.ap else {}
         # built without re-validation (N-1 of them every tick): Eq. 11 of validated, finite inputs
         # is finite, and a non-finite result is dropped here rather than sent
-        neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1], cov=f.cov,
+        neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1],
+                                                   cov=self._aged(f.cov, tick - gossip[rid].tick),
                                                    age_ticks=max(0, tick - gossip[rid].tick))
                      for rid in sorted(fixes) if _finite_fix(f := fixes[rid])}
         linear, angular = self._behave(neighbors)
@@ -264,6 +277,16 @@ class AgentCore:
         cmd = Cmd(v=1, robot=self.robot, tick=tick, linear=linear, angular=angular)
         self._result = (est, cmd)
         return self._result
+
+    def _aged(self, cov: Sym2, age: int) -> Sym2:
+        """A neighbour's covariance widened for the ticks since its pose was sent: it may have
+        moved up to ``age * max_speed * dt`` in any direction (variance of a uniform disc of that
+        radius, r^2 / 4, per axis)."""
+        if age <= 0:
+            return cov
+        r = age * self.sc.robots.max_speed * self.sc.dt
+        extra = r * r / 4.0
+        return ((cov[0][0] + extra, cov[0][1]), (cov[1][0], cov[1][1] + extra))
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:
         behavior = self.sc.agent.behavior
