@@ -163,8 +163,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     viz = None
     if opts.rrd:
         from agents.viz import AgentViz  # rerun only where it is used
-
-        viz = AgentViz(robot, opts.rrd, opts.recording_id)
+        viz = AgentViz(robot, opts.rrd, opts.recording_id or sc.recording_id)
     with open_session(ep) as session:
         pubs = {"gossip": declare_pub(session, keys.gossip(robot)),
                 "estimate": declare_pub(session, keys.estimate(robot)),

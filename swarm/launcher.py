@@ -17,7 +17,6 @@ import subprocess
 import sys
 import threading
 import time
-import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -295,7 +294,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     entry = resolve_port_zero(sc.network.listen)[0]
     certs = run_certs(sc, out)
     (out / "endpoint").write_text((as_tls(entry) if certs else entry) + "\n")
-    recording_id = str(uuid.uuid4())
+    # the id every process would derive by itself: parts from hand-started hosts join the same recording
+    recording_id = sc.recording_id
     kids = plan(sc, out, scenario_file, entry, recording_id, certs)
     world = next(k for k in kids if k.name == "world")
     logger = next(k for k in kids if k.name == "logger")

@@ -14,7 +14,6 @@ import logging
 import math
 import os
 import time
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,7 +122,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     out.mkdir(parents=True, exist_ok=True)
     keys = KeySpace(sc.ns_name)
     inbox = Inbox(keys, maxsize=0)  # unbounded: a slow logger falls behind, it never drops
-    rec = open_recording(str(out / opts.rrd_name), opts.recording_id or str(uuid.uuid4()))
+    rec = open_recording(str(out / opts.rrd_name), opts.recording_id or sc.recording_id)
     recorder = Recorder(sc, out, rec)
     handlers = {"truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
                 "end": recorder.on_end}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import uuid
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -127,6 +128,7 @@ class Metrics(_Frozen):
     warmup_ticks: Annotated[int, Field(ge=0)] = 30
 
 
+RECORDING_NAMESPACE = uuid.UUID("6f1d3c2e-5b7a-4e8f-9a41-2c0d8e7b9f10")  # ours: ids of swarm recordings
 PEER_MESH_MAX_ROBOTS = 5  # above: clients through a router by default (docs/RESULTS.md, load)
 
 
@@ -231,6 +233,12 @@ class Scenario(_Frozen):
     @property
     def namespace(self) -> str:
         return f"swarm/{self.ns_name}"
+
+    @property
+    def recording_id(self) -> str:
+        """The rerun recording id every process of a run derives by itself (from the key namespace
+        and the seed), so ``.rrd`` parts written on different hosts open as one recording."""
+        return str(uuid.uuid5(RECORDING_NAMESPACE, f"{self.ns_name}/{self.seed}"))
 
     @property
     def ns_name(self) -> str:

@@ -167,8 +167,12 @@ def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
 def test_recording_has_expected_entities(short_run: Path) -> None:
     from rerun.chunk import RrdReader
 
+    from swarm.scenario import load_scenario
+
     reader = RrdReader(short_run / "recording.rrd")
-    assert len(reader.recordings()) == 1  # logger and agents share one recording id
+    assert len(reader.recordings()) == 1  # logger and agents share one recording id ...
+    # ... the one every process derives from the namespace and seed (hand-started hosts too)
+    assert reader.recordings()[0].recording_id == load_scenario(short_run / "scenario.yaml").recording_id
     schema = str(reader.store().schema())
     paths = set(re.findall(r"Entity path: (\S+)", schema))
     for expected in ["/world/arena", "/world/ap/ap0", "/world/robots/poses", "/world/robots/paths",
