@@ -1,0 +1,129 @@
+"""Separate hosts: Linux network namespaces joined by veth pairs and a bridge, the world and the
+logger on one "host", one agent per other host, started by hand as the README says, in a peer mesh
+and through ``swarm router``. The estimates equal the in-process run's with the same seed, byte for
+byte. Needs root and a kernel that allows namespaces, veth and bridges (skipped otherwise)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SCENARIOS
+
+pytestmark = pytest.mark.integration
+PAPER = SCENARIOS / "paper_3robots.yaml"
+SETS = ["--set", "ticks=60", "--set", "metrics.warmup_ticks=5"]
+SUBNET = "10.77.{}.{}"
+HOSTS = 4  # h0: world, logger (and router); h1..h3: one agent each
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
+
+
+class Lan:
+    """A bridge and one namespace per host, each host on the bridge through a veth pair."""
+
+    def __init__(self) -> None:
+        tag = uuid.uuid4().hex[:5]
+        self.bridge = f"swb{tag}"
+        self.hosts = [f"swh{tag}{k}" for k in range(HOSTS)]
+        self.net = int(tag, 16) % 200 + 20  # a /24 of our own: 10.77.<net>.0
+        self.addr = [SUBNET.format(self.net, 10 + k) for k in range(HOSTS)]
+
+    def up(self) -> None:
+        _ip("link", "add", self.bridge, "type", "bridge")
+        _ip("link", "set", self.bridge, "up")
+        for k, ns in enumerate(self.hosts):
+            outer, inner = f"{ns}a", f"{ns}b"
+            _ip("netns", "add", ns)
+            _ip("link", "add", outer, "type", "veth", "peer", "name", inner)
+            _ip("link", "set", outer, "master", self.bridge)
+            _ip("link", "set", outer, "up")
+            _ip("link", "set", inner, "netns", ns)
+            _ip("-n", ns, "addr", "add", f"{self.addr[k]}/24", "dev", inner)
+            _ip("-n", ns, "link", "set", inner, "up")
+            _ip("-n", ns, "link", "set", "lo", "up")
+
+    def down(self) -> None:
+        for ns in self.hosts:
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, check=False)
+            subprocess.run(["ip", "link", "del", f"{ns}a"], capture_output=True, check=False)
+        subprocess.run(["ip", "link", "del", self.bridge], capture_output=True, check=False)
+
+    def start(self, host: int, *args: str, log: Path) -> subprocess.Popen[bytes]:
+        with log.open("wb") as f:
+            return subprocess.Popen(["ip", "netns", "exec", self.hosts[host], sys.executable, "-m", "swarm.cli",
+                                     *args], stdout=f, stderr=subprocess.STDOUT, cwd=Path(__file__).parents[2])
+
+
+@pytest.fixture(scope="module")
+def lan() -> Iterator[Lan]:
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    net = Lan()
+    try:
+        net.up()
+    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
+        net.down()
+        pytest.skip(f"the kernel refused namespaces, veth or a bridge: {getattr(exc, 'stderr', exc)}")
+    try:
+        yield net
+    finally:
+        net.down()
+    assert not [ns for ns in net.hosts if ns in subprocess.run(["ip", "netns", "list"], capture_output=True,
+                                                                 text=True).stdout]
+
+
+def _by_hand(lan: Lan, out: Path, mode: str) -> None:
+    """World and logger on h0, agents r0..r2 on h1..h3, as README "Processes on separate hosts"."""
+    entry = f"tcp/{lan.addr[0]}:7447"
+    scen = [str(PAPER), *SETS]
+    procs: list[subprocess.Popen[bytes]] = []
+    if mode == "client":
+        procs.append(lan.start(0, "router", *scen, "--listen", entry, log=out / "router.log"))
+        world_net = ["--mode", "client", "--connect", entry, "--listen-none"]
+    else:
+        world_net = ["--listen", entry]
+
+    def net(host: int, port: int = 7448) -> list[str]:
+        if mode == "client":
+            return ["--mode", "client", "--connect", entry, "--listen-none"]
+        return ["--connect", entry, "--listen", f"tcp/{lan.addr[host]}:{port}"]
+
+    try:
+        agents = [lan.start(k + 1, "agent", *scen, "--robot", f"r{k}", *net(k + 1), log=out / f"agent-r{k}.log")
+                  for k in range(3)]
+        logger = lan.start(0, "logger", *scen, "--out", str(out), *net(0, 7449), log=out / "logger.log")
+        world = lan.start(0, "world", *scen, *world_net, "--wait-logger", log=out / "world.log")
+        procs += [*agents, logger, world]
+        assert world.wait(timeout=300) == 0, (out / "world.log").read_text()[-2000:]
+        assert logger.wait(timeout=120) == 0, (out / "logger.log").read_text()[-2000:]
+        for a in agents:
+            assert a.wait(timeout=60) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=20)
+
+
+@pytest.mark.parametrize("mode", ["peer", "client"])
+def test_hand_started_hosts_give_the_loopback_estimates(lan: Lan, tmp_path: Path, mode: str) -> None:
+    from swarm.experiments.offline import simulate
+    from swarm.scenario import load_scenario
+
+    out = tmp_path / mode
+    out.mkdir()
+    _by_hand(lan, out, mode)
+    ref = tmp_path / "loopback"
+    ref.mkdir()
+    simulate(load_scenario(PAPER, ["ticks=60", "metrics.warmup_ticks=5"]), ref)
+    for name in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
