@@ -142,7 +142,7 @@ def collect_stats(run: Path) -> dict[str, Any]:
     hand-started processes too, given ``--stats logs/<name>.stats.json``)."""
     stats: dict[str, Any] = {"messages": {"sent": 0, "received": 0, "rejected": 0}, "deadline_misses": 0,
                              "overruns": 0, "skipped_ticks": 0, "gossip_bytes": 0, "gossip_count": 0,
-                             "second_sources": 0,
+                             "second_sources": 0, "agent_samples": {},
                              "cpu_s": {}, "rss_mb": {}}
     for f in sorted((run / "logs").glob("*.stats.json")):
         name = f.name.removesuffix(".stats.json")
@@ -159,7 +159,20 @@ def collect_stats(run: Path) -> dict[str, Any]:
             stats[k] += int(d.get(k, 0))
         if name == "world":
             stats["world"] = d
+        if name.startswith("agent-") and "samples" in d:
+            stats["agent_samples"][name.removeprefix("agent-")] = int(d["samples"])
     return stats
+
+
+def samples_lost(run: Path, learnt: dict[str, int]) -> int | None:
+    """Samples the world published (``sense.csv``) that the agents never learnt (their stats'
+    ``samples``), summed over the agents that left a stats file; None when none did."""
+    if not learnt:
+        return None
+    published: dict[str, set[int]] = defaultdict(set)
+    for r in _read(run / "sense.csv"):
+        published[r["robot"]].add(int(r["tick"]))
+    return sum(max(0, len(published.get(rid, ())) - n) for rid, n in learnt.items())
 
 
 def summarize(run: Path) -> dict[str, Any]:
@@ -179,6 +192,8 @@ def summarize(run: Path) -> dict[str, Any]:
         skipped_ticks=st["skipped_ticks"], cpu_s=st["cpu_s"], rss_mb=st["rss_mb"], wall_s=wall,
         second_sources=st["second_sources"],  # beyond SPEC: gossip heard from two sessions for one robot
     )
+    summary["restarts"] = int(st.get("launcher", {}).get("restarts", 0))
+    summary["samples_lost"] = samples_lost(run, st["agent_samples"])
     if "startup_s" in st.get("launcher", {}):
         summary["startup_s"] = st["launcher"]["startup_s"]  # beyond SPEC: launch to every agent alive
     return summary

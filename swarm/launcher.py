@@ -355,6 +355,7 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     merge_recordings(out)
     write_stats(str(out / "logs" / "launcher.stats.json"),
                 {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3),
+                 "restarts": 0,  # swarm run does not restart a dead agent yet (it names it and exits 1)
                  **process_usage()})
     try:
         summary = write_summary(out)

@@ -156,6 +156,7 @@ def test_evaluate_reproduces_the_launchers_summary_exactly(short_run: Path, tmp_
     assert set(summary["rss_mb"]) == {"agent-r0", "agent-r1", "agent-r2", "logger", "world", "launcher"}
     assert set(summary["cpu_s"]) == set(summary["rss_mb"]) and all(v > 0 for v in summary["rss_mb"].values())
     assert summary["skipped_ticks"] == 0 and summary["overruns"] == 0
+    assert summary["samples_lost"] == 0 and summary["restarts"] == 0  # every published sample learnt
 
 
 def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
@@ -204,6 +205,7 @@ def test_realtime_clock_runs_at_wall_speed(tmp_path: Path) -> None:
     # the logger drains up to the world's end mark: every tick of truth, every sample sensed
     assert len(_rows(out / "truth.csv")) == 150 * 3
     assert len(_rows(out / "sense.csv")) == 150 * 3
+    assert summary["samples_lost"] == 0  # skipped ticks are learnt all the same
     assert summary["wall_s"] >= 150 * 0.033  # never faster than real time
     assert summary["rel_coverage"] > 0.3  # an estimate for most (observer, target, tick) triples
     assert summary["deadline_misses"] == 0  # realtime never waits, so nothing can be missed

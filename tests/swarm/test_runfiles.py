@@ -83,3 +83,12 @@ def test_two_sessions_speaking_for_one_robot_are_counted(monkeypatch) -> None:
     assert inbox.second_sources["r1"] == 2
     now[0] += SOURCE_WINDOW_S + 1.0  # a restarted agent's new session, after a silence
     assert inbox.validate(gossip(5, b"ccc")) is not None and inbox.second_sources["r1"] == 2
+
+
+def test_samples_lost_counts_published_samples_no_agent_learnt(tmp_path: Path) -> None:
+    from swarm.evaluation import samples_lost
+
+    rows = "".join(f"{t},r0,ap0,-40,0,0,0,0\n{t},r0,ap1,-41,0,0,0,0\n{t},r1,ap0,-40,0,0,0,0\n" for t in range(10))
+    (tmp_path / "sense.csv").write_text("tick,robot,ap,rssi,odom_x,odom_y,odom_theta,compass\n" + rows)
+    assert samples_lost(tmp_path, {"r0": 7, "r1": 10}) == 3  # one sample a tick, whatever the APs
+    assert samples_lost(tmp_path, {}) is None  # no agent left its stats: unknown, not zero
