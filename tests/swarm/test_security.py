@@ -148,7 +148,13 @@ def test_agents_receive_no_truth(secure_router: tuple[str, Path]) -> None:
         truth_at_logger = Heard(logger, KEYS.truth, b"truth")
         _wait_until_heard(world, KEYS.truth, b"truth", truth_at_logger)  # the logger may hear it
         _wait_until_heard(world, KEYS.sense("r0"), b"sense", sense)  # r0 hears its own sense ...
-        assert truth_at_agent.got == []  # ... and never the truth put before it
+        # ... so both of r0's subscriptions are in place at the router: truth once more, then a
+        # second sense as the marker that everything put before it has arrived
+        world.put(KEYS.truth, b"truth-late")
+        sense.done.clear()
+        sense._last = b"sense2"
+        _wait_until_heard(world, KEYS.sense("r0"), b"sense2", sense)
+        assert truth_at_agent.got == []  # ... and never the truth
 
 
 @pytest.mark.integration
@@ -187,7 +193,8 @@ def test_agent_r1_declares_only_its_own_liveliness_token(secure_router: tuple[st
             if str(sample.key_expr) == KEYS.alive("agent", "r1"):
                 mine.set()
 
-        sub = logger.liveliness().declare_subscriber(KEYS.alive_all(), on_token)
+        # with history: tokens declared before this subscription reached the router are reported too
+        sub = logger.liveliness().declare_subscriber(KEYS.alive_all(), on_token, history=True)
         forged = r1.liveliness().declare_token(KEYS.alive("agent", "r2"))
         own = r1.liveliness().declare_token(KEYS.alive("agent", "r1"))
         assert mine.wait(WAIT_S), seen
