@@ -8,6 +8,8 @@ reproducible as a clean one.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from swarm.messages import Sense
@@ -17,6 +19,7 @@ SENSE_STREAM = 101
 GOSSIP_STREAM = 102
 
 
+@functools.lru_cache(maxsize=65536)  # a lockstep agent asks again at every poll while it waits
 def _lost(seed: int, stream: int, robot: int, tick: int, p: float) -> bool:
     if p <= 0.0:
         return False

@@ -24,14 +24,8 @@ def to_frame(start: Pose, x: float, y: float) -> tuple[float, float]:
     return (c * dx + s * dy, -s * dx + c * dy)
 
 
-def to_world(start: Pose, p: tuple[float, float]) -> tuple[float, float]:
-    """A point of a robot's own frame in the world frame (the inverse of :func:`to_frame`)."""
-    c, s = math.cos(start[2]), math.sin(start[2])
-    return (float(start[0] + c * p[0] - s * p[1]), float(start[1] + s * p[0] + c * p[1]))
-
-
 def frame_to_world(start: Pose, pts: ArrayLike) -> np.ndarray:
-    """Points ``(..., 2)`` of a robot's own frame in the world frame, vectorized :func:`to_world`."""
+    """Points ``(..., 2)`` of a robot's own frame in the world frame (the inverse of :func:`to_frame`)."""
     c, s = math.cos(start[2]), math.sin(start[2])
     p = np.asarray(pts, dtype=float)
     return np.stack([start[0] + c * p[..., 0] - s * p[..., 1], start[1] + s * p[..., 0] + c * p[..., 1]], axis=-1)

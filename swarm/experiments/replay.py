@@ -21,7 +21,7 @@ import numpy as np
 from agents.estimator import EstimatorConfig, RobotEstimator
 from agents.relative import relative_position
 from swarm.errors import DataFileError
-from swarm.frames import to_frame, to_world
+from swarm.frames import frame_to_world, to_frame
 from swarm.scenario import Scenario, load_scenario, parse_scenario
 
 COLUMNS = ["seq", "x_m", "y_m", "rssi_value"]
@@ -101,7 +101,7 @@ def pairwise_errors(results: dict[str, dict], starts: dict[str, tuple[float, flo
             si, sj = starts[i], starts[j]
             p, _ = relative_position(np.array(ri["ap"]), np.array(ri["cov"]), np.array(rj["ap"]),
                                      np.array(rj["cov"]), np.array(rj["last"]), si[2], sj[2])
-            truth = to_frame(si, *to_world(sj, tuple(rj["last"])))
+            truth = to_frame(si, *frame_to_world(sj, rj["last"]).tolist())
             errs[f"{i}->{j}"] = math.dist(p, truth)
     return errs
 
