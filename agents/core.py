@@ -17,6 +17,7 @@ import numpy as np
 from agents.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
 from agents.channel import fused_prior
+from agents.checkpoint import Checkpoint, Journal
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.realtime import GOSSIP_BUDGET_PER_S
 from agents.relative import FrameView, RelativeFix, locate_neighbors
@@ -115,17 +116,23 @@ class AgentCore:
             1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
+        self.recovered = 0  # samples fetched from the world's history after a restart
+        self.journal: Journal | None = None  # the checkpoint, when the process keeps one
 
     # ---------------------------------------------------------------- sensing
     def on_sense(self, s: Sense) -> Gossip | None:
         """Process tick ``s.tick``; returns the gossip to publish (the same one on a re-send)."""
         if s.tick == self.tick and self._gossip is not None:
             return self._gossip  # world re-sent this tick: idempotent
-        if s.tick < self.tick:
+        fresh = s.tick > self.tick
+        if not fresh and s.tick < self.tick:
             self.ignored += 1
             return None
         self._t_sense = self.clock()
-        self._learn(s)
+        if fresh:
+            self._learn(s)
+        # else: a tick learnt without an estimate (absorbed, or recovered after a restart) asked
+        # for again (the lockstep world re-sends it): estimate it, learning nothing twice
         t0 = self.clock()
         self.fixes = self.estimator.locate((s.odom.x, s.odom.y))
         self._hgp_ms = (self.clock() - t0) * 1e3
@@ -137,6 +144,9 @@ class AgentCore:
         self._made[s.tick] = self._gossip  # kept while a delayed send may still want it
         for t in [t for t in self._made if t < s.tick - self.sc.faults.gossip_delay_ticks]:
             del self._made[t]
+        if self.journal is not None:  # before the gossip leaves: a checkpoint's seq is never behind
+            self.journal.tick(s if fresh else None, self.seq)
+            self.journal.hyper(self.estimator.hyper)
         return self._gossip
 
     def gossip_due(self, tick: int) -> bool:
@@ -151,24 +161,42 @@ class AgentCore:
             return None
         return self._made.get(made)
 
-    def absorb(self, s: Sense) -> bool:
+    def absorb(self, s: Sense, recovered: bool = False) -> bool:
         """Real time, behind: learn from tick ``s.tick``'s sample but neither estimate nor gossip
-        it (a newer sense is already queued: estimating a stale tick helps nobody)."""
+        it (a newer sense is already queued: estimating a stale tick helps nobody). ``recovered``:
+        a sample fetched from the world's history after a restart (counted apart)."""
         if s.tick <= self.tick:
             self.ignored += 1
             return False
         self._learn(s)
         self._gossip = None
-        self.skipped += 1
+        if recovered:
+            self.recovered += 1
+        else:
+            self.skipped += 1
+        if self.journal is not None:
+            self.journal.tick(s, self.seq)
         return True
 
-    def _learn(self, s: Sense) -> None:
+    def restore(self, ckpt: Checkpoint) -> None:
+        """Resume a restarted agent from its checkpoint: every sample learnt again in tick order,
+        without refits on the way, then one refit with the saved hyperparameters; gossip goes on
+        above the last ``seq`` sent, so peers take it as new."""
+        for s in sorted(ckpt.senses, key=lambda m: m.tick):
+            if s.tick > self.tick:
+                self._learn(s, schedule=False)
+        self.seq = max(self.seq, ckpt.seq)
+        self.estimator.restore(ckpt.hyper)
+        self.fixes = self.estimator.locate(self.pose[:2])
+        self._gossip = None
+
+    def _learn(self, s: Sense, schedule: bool = True) -> None:
         self.tick = s.tick
         self._result = None
         self.pose = (s.odom.x, s.odom.y, s.odom.theta)
         self.heading.add(s.compass - s.odom.theta)
         self.estimator.frame_heading = self.heading.mean
-        self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi))
+        self.estimator.add((s.odom.x, s.odom.y), dict(s.rssi), schedule=schedule)
 
     def _ap_dict(self) -> dict[str, ApEstimate]:
         # 0.1 mm and 4 significant digits of (co)variance: far below the estimator's accuracy,

@@ -182,15 +182,18 @@ class RobotEstimator:
         # a refit's randomness depends only on (seed, AP, sample count): scheduling-independent
         return np.random.default_rng([self._seed, self.ap_ids.index(ap), n])
 
-    def add(self, position: Array | tuple[float, float], rssi: dict[str, float]) -> None:
-        """Add one sample (position in the own frame, RSSI per AP seen)."""
+    def add(self, position: Array | tuple[float, float], rssi: dict[str, float], schedule: bool = True) -> None:
+        """Add one sample (position in the own frame, RSSI per AP seen). ``schedule=False``
+        (bayes only: resuming from a checkpoint) adds it without starting refits; call
+        :meth:`restore` after the last one."""
         pos = np.asarray(position, dtype=float).reshape(2)
         self.samples += 1
         if self.is_bayes:
             for ap, value in rssi.items():
                 if ap in self.sample_sets:
                     self.sample_sets[ap].add(pos, value)
-            self._schedule()
+            if schedule:
+                self._schedule()
             return
         if not self.ready:
             self._pending.append((pos, dict(rssi)))
@@ -212,6 +215,34 @@ class RobotEstimator:
             gp.fit(X, y, rng=self._rng(ap, self.samples), restarts=self.cfg.restarts)
         self._pending.clear()
         self.refits += 1
+
+    def restore(self, hyper: dict[str, Hyper]) -> None:
+        """After samples added with ``schedule=False``: one refit per AP, inline, with the
+        checkpointed kernel ``hyper`` (a posterior only, no hyperparameter search), or as a
+        first fit for an AP without any. The schedule then goes on from the current sample."""
+        if not self.is_bayes or self.samples < self.cfg.warmup_samples:
+            return
+        n = self.samples
+        for ap, gp in self.gps.items():
+            ss = self.sample_sets[ap]
+            if ss.X.shape[0] < 2:
+                continue
+            box, prior = self._box(), self.channel_prior(ap)
+            if ap in hyper:
+                post = _posterior(self.cfg.kernel, ss.X, ss.y, ss.w, hyper[ap], prior, box,
+                                  self.cfg.grid, len(self.cfg.resolutions))
+                fit = BayesFit(hyper[ap], post)
+            else:
+                fit = fit_bayes(self.cfg.kernel, ss.X, ss.y, ss.w, gp.hyper, prior, box, self.cfg.grid,
+                                len(self.cfg.resolutions), None, self._rng(ap, n), self.cfg.max_fit_samples)
+            self.bayes[ap] = fit
+            self._hyper_n[ap] = n
+            self.refits += 1
+
+    @property
+    def hyper(self) -> dict[str, Hyper]:
+        """The kernel hyperparameters in use per AP (bayes), for the checkpoint."""
+        return {ap: fit.hyper for ap, fit in self.bayes.items()}
 
     def positions(self, ap: str) -> Array:
         """The positions of the samples kept for ``ap`` (merged ones included)."""

@@ -13,17 +13,19 @@ import logging
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from threadpoolctl import threadpool_limits
 
+from agents.checkpoint import Journal, load
 from agents.core import AgentCore
-from swarm.inbox import Inbox
+from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import Sense, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
-from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session
+from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session, query_all
 
 if TYPE_CHECKING:
     from agents.viz import AgentViz
@@ -44,6 +46,7 @@ class AgentOptions:
     recording_id: str | None = None
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
     refit_budget_ms: float | None = None  # real time: refit worker CPU per sample (None: the default)
+    checkpoint: str | None = None  # the journal file; an existing one means a restart: resume from it
 
 
 class CpuParts:
@@ -158,6 +161,10 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     stop = install_stop_handlers()
     keys = KeySpace(sc.ns_name)
     core = AgentCore(robot, sc, background=opts.background_refit, refit_budget_ms=opts.refit_budget_ms)
+    restarted = opts.checkpoint is not None and Path(opts.checkpoint).exists()
+    resumed = resume(core, opts.checkpoint) if restarted else 0
+    if opts.checkpoint is not None:
+        core.journal = Journal(opts.checkpoint)
     inbox = Inbox(keys)
     expected = set(sc.robots.ids) - {robot}
     viz = None
@@ -176,6 +183,9 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         # real time uses each peer's newest gossip only: older queued ones are not even decoded
         inbox.pull("gossip", subs[1], latest_only=not core.lockstep)
         alive = Liveliness(session, keys)
+        if restarted:  # what the world published while this robot's agent was down
+            recover(core, inbox, session, keys, robot)
+        # alive only now: a lockstep world waits for live agents, and this one is ready
         token = session.liveliness().declare_token(keys.alive("agent", robot))
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,
                  sc.agent.gp.mean, sc.agent.gp.kernel)
@@ -207,6 +217,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                               "received": inbox.received, "second_sources": sum(inbox.second_sources.values()),
                               "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
+                              "resumed_samples": resumed, "recovered_samples": core.recovered,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
                               "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
         write_stats(opts.stats_file, stats)
@@ -216,6 +227,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
             s.undeclare()
         alive.close()
         core.close()
+    if core.journal is not None:
+        core.journal.close()
     if viz is not None:
         viz.close()
     return 0
@@ -224,3 +237,25 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
 def refit_cpu(ms: list[float]) -> dict[str, float]:
     """Worker CPU of the refits, for the stats file."""
     return {"refit_cpu_ms_total": round(sum(ms), 3), "refit_cpu_ms_mean": round(sum(ms) / len(ms), 3) if ms else 0.0}
+
+
+def resume(core: AgentCore, path: str | None) -> int:
+    """A restarted agent: learn again everything its checkpoint holds; the samples resumed."""
+    ckpt = load(path) if path else None
+    if ckpt is None:
+        log.info("restarted without a checkpoint (the agent died before its first sample)")
+        return 0
+    core.restore(ckpt)
+    log.info("resumed from %s: %d samples up to tick %d, seq %d, %d torn lines skipped",
+             path, len(ckpt.senses), ckpt.last_tick, ckpt.seq, ckpt.torn)
+    return len(ckpt.senses)
+
+
+def recover(core: AgentCore, inbox: Inbox, session: object, keys: KeySpace, robot: str) -> None:
+    """Fetch from the world's history the senses published after the checkpoint's last tick and
+    learn them (the live subscription is already declared, so nothing falls between the two)."""
+    got = query_all(session, f"{keys.history(robot)}?since={core.tick + 1}")  # type: ignore[arg-type]
+    senses = [m for _, p in got if (m := inbox.validate(Raw("sense", keys.sense(robot), p))) is not None]
+    for s in sorted(senses, key=lambda m: m.tick):  # type: ignore[attr-defined]
+        core.absorb(s, recovered=True)  # type: ignore[arg-type]
+    log.info("recovered %d samples from the world's history (now at tick %d)", core.recovered, core.tick)

@@ -27,7 +27,7 @@ from swarm.keys import KeySpace
 from swarm.messages import End, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
-from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session
+from swarm.transport import Endpoints, SenseHistory, declare_pub, declare_pulled, open_session
 
 log = logging.getLogger("world")
 CMD_BATCH = 10_000
@@ -71,6 +71,9 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         end_pub = declare_pub(session, keys.end)
         sub = declare_pulled(session, keys.all_cmds)  # pulled when the world looks: no thread per cmd
         inbox.pull("cmd", sub)
+        # a restarted agent fetches the senses it missed while it was down
+        history = SenseHistory(keys, sc.restart.history_ticks)
+        queryable = session.declare_queryable(keys.all_history, history.on_query)
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("world", "w0"))
         # wait for every agent (and the logger when asked) before tick 0
@@ -99,6 +102,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             stats["senses_dropped"] += len(p.robot_ids) - len(senses)
             payloads = {m.robot: encode(m) for m in senses}
             for rid, pl in payloads.items():
+                history.add(rid, tick, pl)
                 sense_pubs[rid].put(pl)
             stats["sent"] += 1 + len(payloads)
             if lockstep:
@@ -145,10 +149,11 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         if opts.wait_logger:
             _wait_logger_drained(alive, stop, opts.logger_drain_s)
         stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected,
-                     duplicates=book.duplicates, **process_usage())
+                     duplicates=book.duplicates, history_queries=history.answered, **process_usage())
         log.info("done: %s", stats)
         write_stats(opts.stats_file, stats)
         token.undeclare()
         sub.undeclare()
+        queryable.undeclare()
         alive.close()
     return 0 if stats["ticks_completed"] == sc.ticks else 130

@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--peer-deadline", type=float, default=5.0)
     a.add_argument("--refit-budget", type=float, metavar="MS",
                    help="real time: refit worker CPU per sample, ms (default 1.0; swarm run shares the machine)")
+    a.add_argument("--checkpoint", metavar="FILE",
+                   help="journal samples to FILE as they come; if FILE exists, resume from it (a restart)")
     lg = sub.add_parser("logger", help="record truth and estimates to a run folder")
     _net_args(lg)
     lg.add_argument("--out", type=Path, required=True)
@@ -182,7 +184,8 @@ def dispatch(args: argparse.Namespace) -> int:
         return agent_main(sc, args.robot, ep, AgentOptions(peer_deadline_s=args.peer_deadline,
                                                            stats_file=args.stats, rrd=args.rrd,
                                                            recording_id=args.recording_id,
-                                                           refit_budget_ms=args.refit_budget))
+                                                           refit_budget_ms=args.refit_budget,
+                                                           checkpoint=args.checkpoint))
     if cmd == "logger":
         from swarm.logger import LoggerOptions
         from swarm.logger import main as logger_main

@@ -25,6 +25,14 @@ class KeySpace:
     def sense(self, robot: str) -> str:
         return f"{self.ns}/world/{robot}/sense"
 
+    def history(self, robot: str) -> str:
+        """The world's queryable of one robot's recent senses (``?since=<tick>``)."""
+        return f"{self.ns}/world/{robot}/history"
+
+    @property
+    def all_history(self) -> str:
+        return f"{self.ns}/world/*/history"
+
     @property
     def truth(self) -> str:
         return f"{self.ns}/world/truth"

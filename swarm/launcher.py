@@ -33,7 +33,7 @@ from swarm.frames import to_frame
 from swarm.keys import KeySpace
 from swarm.messages import Estimate, Truth, decode
 from swarm.proc import Liveliness, process_usage, write_stats
-from swarm.scenario import Scenario
+from swarm.scenario import Restart, Scenario
 from swarm.transport import Endpoints, as_tls, open_session, resolve_port_zero
 
 STOP_GRACE_S = 5.0
@@ -64,6 +64,19 @@ class Child:
     log_path: Path
     proc: subprocess.Popen[bytes] | None = None
     critical: bool = True
+    restarts: int = 0
+
+    def restart(self) -> None:
+        """Start again after a crash: the same command, a fresh recording part (the dead one's
+        has no footer), the log appended to."""
+        self.restarts += 1
+        if "--rrd" in self.argv:
+            i = self.argv.index("--rrd") + 1
+            self.argv[i] = str(Path(self.argv[i]).with_suffix(f".restart{self.restarts}.rrd"))
+        with self.log_path.open("a") as f:
+            code = self.proc.returncode if self.proc is not None else None
+            f.write(f"--- swarm run: {self.name} exited with code {code}; restart {self.restarts} ---\n")
+        self.start()
 
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -203,7 +216,8 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
         rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id] if maps else []
         kids.append(Child(f"agent-{rid}", _cli("agent", *common, "--robot", rid, *peer_net,
                                               "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd,
-                                              "--refit-budget", f"{refit_budget_ms(sc):.4g}"),
+                                              "--refit-budget", f"{refit_budget_ms(sc):.4g}",
+                                              "--checkpoint", str(out / "checkpoints" / f"{rid}.jsonl")),
                           logs / f"agent-{rid}.log"))
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,
                                      "--stats", str(logs / "logger.stats.json"),
@@ -266,10 +280,14 @@ def _wait_logger(logger: Child, stopping: threading.Event, limit_s: float) -> Pr
     return None
 
 
-def _supervise(kids: list[Child], world: Child) -> ProcessFailure | None:
-    """A child that died before the world ended, named with its log's tail (None: all well)."""
+def _supervise(kids: list[Child], world: Child, policy: Restart) -> ProcessFailure | None:
+    """Restart an agent that crashed while the world runs (``policy``); otherwise a child that
+    died before the world ended, named with its log's tail (None: all well)."""
     for k in kids:
         if k.proc is None or k.proc.poll() is None or k is world:
+            continue
+        if k.proc.returncode != 0 and _may_restart(k, world, policy):
+            k.restart()
             continue
         if k.proc.returncode != 0:
             return ProcessFailure(k.name, f"exited with code {k.proc.returncode}", k.tail())
@@ -282,6 +300,12 @@ def _supervise(kids: list[Child], world: Child) -> ProcessFailure | None:
             except subprocess.TimeoutExpired:
                 return ProcessFailure(k.name, "exited before the run ended", k.tail())
     return None
+
+
+def _may_restart(k: Child, world: Child, policy: Restart) -> bool:
+    assert world.proc is not None
+    return (k.name.startswith("agent-") and policy.agents and k.restarts < policy.max_per_agent
+            and world.proc.poll() is None)
 
 
 def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool = False) -> int:
@@ -330,7 +354,7 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                 assert world.proc is not None
                 if math.isnan(startup_s) and want <= alive.alive("agent"):
                     startup_s = time.monotonic() - t_start
-                failure = _supervise(kids, world)
+                failure = _supervise(kids, world, sc.restart)
                 if failure or world.proc.poll() is not None:
                     break
                 for sub, handle in subs:
@@ -355,7 +379,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     merge_recordings(out)
     write_stats(str(out / "logs" / "launcher.stats.json"),
                 {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3),
-                 "restarts": 0,  # swarm run does not restart a dead agent yet (it names it and exits 1)
+                 "restarts": sum(k.restarts for k in kids),
+                 "restarts_by_process": {k.name: k.restarts for k in kids if k.restarts},
                  **process_usage()})
     try:
         summary = write_summary(out)

@@ -164,6 +164,16 @@ class Faults(_Frozen):
     sense_drop: Probability = 0.0  # a robot's sense sample is lost
 
 
+class Restart(_Frozen):
+    """Supervision by ``swarm run``: a dead agent is started again (up to ``max_per_agent`` times)
+    and resumes from its checkpoint; the world keeps each robot's last ``history_ticks`` sense
+    samples for it to fetch what it missed while it was down."""
+
+    agents: bool = True
+    max_per_agent: Annotated[int, Field(ge=0, le=100)] = 3
+    history_ticks: Annotated[int, Field(ge=0, le=1_000_000)] = 3000
+
+
 class Security(_Frozen):
     """``tls``: mutual TLS on every link, through a router that enforces per-role access control.
     ``certs``: the folder of ``swarm certs`` (null: ``swarm run`` issues a run's own under its folder)."""
@@ -190,6 +200,7 @@ class Scenario(_Frozen):
     metrics: Metrics = Metrics()
     network: Network = Network()
     faults: Faults = Faults()
+    restart: Restart = Restart()
     security: Security = Security()
 
     @model_validator(mode="before")

@@ -1,0 +1,82 @@
+"""An agent's checkpoint: an append-only JSON-lines journal it writes as it goes.
+
+One line per tick the agent handled, written before that tick's gossip leaves (so the last ``seq``
+in the file is never below one a peer has seen), and one whenever a refit changed the kernel
+hyperparameters::
+
+    {"sense": {...sense message...}, "seq": 12}   a sample learnt, and the gossip seq after it
+    {"seq": 13}                                   a tick estimated without a new sample
+    {"hyper": {"ap0": [signal_var, length, noise_var]}}
+
+Appending a line is one ``write`` (line-buffered), so a SIGKILL loses at most the line being
+written: :func:`load` skips a torn last line and counts it. A new process resumes from
+:func:`load`'s :class:`Checkpoint` (see :meth:`agents.core.AgentCore.restore`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from agents.gp import Hyper
+from swarm.errors import MessageError
+from swarm.messages import Sense, decode
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    senses: list[Sense] = field(default_factory=list)
+    seq: int = 0
+    hyper: dict[str, Hyper] = field(default_factory=dict)
+    torn: int = 0  # lines that did not parse (a write cut short by a kill)
+
+    @property
+    def last_tick(self) -> int:
+        return max((s.tick for s in self.senses), default=-1)
+
+
+def load(path: str | Path) -> Checkpoint | None:
+    """The checkpoint in ``path``, or None when there is none (no file, or an empty one)."""
+    p = Path(path)
+    if not p.exists() or p.stat().st_size == 0:
+        return None
+    senses: list[Sense] = []
+    seq, torn = 0, 0
+    hyper: dict[str, Hyper] = {}
+    for line in p.read_bytes().splitlines():
+        try:
+            rec = json.loads(line)
+            if "sense" in rec:
+                senses.append(decode(json.dumps(rec["sense"]), Sense))
+            if "hyper" in rec:
+                hyper.update({ap: Hyper(*map(float, h)) for ap, h in rec["hyper"].items()})
+            seq = max(seq, int(rec.get("seq", 0)))
+        except (ValueError, TypeError, KeyError, AttributeError, MessageError):
+            torn += 1
+    return Checkpoint(senses, seq, hyper, torn)
+
+
+class Journal:
+    """The writing side: one line per call, each flushed to the OS as it is written."""
+
+    def __init__(self, path: str | Path) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self._f: IO[str] = open(path, "a", buffering=1, encoding="utf-8")
+        self._hyper: dict[str, Hyper] = {}
+
+    def tick(self, sense: Sense | None, seq: int) -> None:
+        rec = {"sense": sense.model_dump(mode="json"), "seq": seq} if sense is not None else {"seq": seq}
+        self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+
+    def hyper(self, hyper: dict[str, Hyper]) -> None:
+        """Write the hyperparameters when a refit changed them."""
+        changed = {ap: h for ap, h in hyper.items() if self._hyper.get(ap) != h}
+        if changed:
+            self._hyper.update(changed)
+            rec = {ap: [h.signal_var, h.length, h.noise_var] for ap, h in changed.items()}
+            self._f.write(json.dumps({"hyper": rec}, separators=(",", ":")) + "\n")
+
+    def close(self) -> None:
+        self._f.close()

@@ -1,0 +1,79 @@
+"""Crash and restart: an agent SIGKILLed in the middle of a real-time run comes back, resumes from
+its checkpoint and the world's history, and no sample is lost. Real processes, real zenoh."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarm.keys import KeySpace
+from swarm.transport import SenseHistory
+from tests.conftest import SCENARIOS
+
+PAPER = str(SCENARIOS / "paper_3robots.yaml")
+TICKS = 600
+KILL_AFTER_LINES = 200  # checkpoint lines of r1 (about 200 ticks) before it is killed
+
+
+def _agent(proc: subprocess.Popen[str], robot: str) -> int:
+    import psutil
+
+    return next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
+                if "--robot" in c.cmdline() and robot in c.cmdline())
+
+
+def _wait_lines(path: Path, n: int, proc: subprocess.Popen[str], timeout: float = 180) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if path.exists() and path.read_bytes().count(b"\n") >= n:
+            return
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    raise AssertionError(f"{path} never reached {n} lines")
+
+
+def test_history_window_is_bounded_and_answers_since() -> None:
+    h = SenseHistory(KeySpace("t"), ticks=5)
+    for t in range(12):
+        h.add("r0", t, f"s{t}".encode())
+    assert h.since("r0", 0) == [f"s{t}".encode() for t in range(7, 12)]
+    assert h.since("r0", 10) == [b"s10", b"s11"]
+    assert h.since("r1", 0) == []
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
+def test_sigkilled_agent_is_restarted_and_loses_no_sample(tmp_path: Path) -> None:
+    out = tmp_path / "crash"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
+                             "--set", "clock=realtime", "--set", f"ticks={TICKS}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_lines(out / "checkpoints" / "r1.jsonl", KILL_AFTER_LINES, proc)
+    os.kill(_agent(proc, "r1"), signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr + stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["restarts"] == 1
+    assert summary["samples_lost"] == 0
+    assert summary["ticks_completed"] == TICKS
+    stats = json.loads((out / "logs" / "agent-r1.stats.json").read_text())
+    assert stats["resumed_samples"] >= KILL_AFTER_LINES - 5 and stats["samples"] == TICKS
+    # r1's estimates are there at the end, and its peers took it back
+    final_from = TICKS - math.ceil(0.1 * TICKS)
+    with (out / "estimates.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if int(r["tick"]) >= final_from]
+    assert {r["target"] for r in rows if r["observer"] == "r1"} == {"r0", "r2"}
+    assert {r["observer"] for r in rows if r["target"] == "r1"} == {"r0", "r2"}
+    assert "restart 1" in (out / "logs" / "agent-r1.log").read_text()
+    from rerun.chunk import RrdReader
+
+    assert RrdReader(out / "recording.rrd").recordings()  # the dead part has no footer: merged anyway
