@@ -35,6 +35,37 @@ GIL_SWITCH_S = 0.001
 BATCH_MAX = 256  # messages taken from the inbox per loop turn
 LOCKSTEP_POLL_S = 0.001
 IDLE_POLL_S = 0.02
+WORLD_RETURN_S = 600.0
+
+
+class WorldWatch:
+    """The run ends when the world has sent its end-of-run mark and left. A world that leaves
+    without the mark crashed: keep running (learning nothing new) and wait for it to come back,
+    up to ``timeout_s``."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self.ended = False
+        self.gone_at: float | None = None
+
+    def on_alive(self, up: bool) -> None:
+        if up and self.gone_at is not None:
+            log.info("world back after %.1f s", time.monotonic() - self.gone_at)
+        self.gone_at = None if up else time.monotonic()
+        if not up:
+            log.info("world left%s", ": finishing what is queued, then stopping" if self.ended
+                     else " without its end-of-run mark: waiting for it to come back")
+
+    @property
+    def finished(self) -> bool:
+        return self.ended and self.gone_at is not None
+
+    def gave_up(self) -> bool:
+        if self.ended or self.gone_at is None or time.monotonic() - self.gone_at < self.timeout_s:
+            return False
+        log.error("world: expected it back within %.0f s of leaving without its end-of-run mark; "
+                  "it did not come back", self.timeout_s)
+        return True
 
 
 @dataclass(frozen=True)
@@ -47,6 +78,7 @@ class AgentOptions:
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
     refit_budget_ms: float | None = None  # real time: refit worker CPU per sample (None: the default)
     checkpoint: str | None = None  # the journal file; an existing one means a restart: resume from it
+    world_timeout_s: float = WORLD_RETURN_S  # how long to wait for a world that died to come back
 
 
 class CpuParts:
@@ -179,7 +211,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         loop.source = str(session.info.zid()).encode()
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
-                declare_pulled(session, keys.all_gossip, remote_only=True)]
+                declare_pulled(session, keys.all_gossip, remote_only=True),
+                session.declare_subscriber(keys.end, inbox.callback("end"))]
         # real time uses each peer's newest gossip only: older queued ones are not even decoded
         inbox.pull("gossip", subs[1], latest_only=not core.lockstep)
         alive = Liveliness(session, keys)
@@ -189,24 +222,28 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         token = session.liveliness().declare_token(keys.alive("agent", robot))
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,
                  sc.agent.gp.mean, sc.agent.gp.kernel)
-        world_left = False
+        world = WorldWatch(opts.world_timeout_s)
+        exit_code = 0
         while not stop.is_set():
             live_agents = alive.alive("agent")
             for role, ident, up in alive.drain_events():
                 if role == "agent" and ident != robot:
                     core.set_alive(ident, up)
                     log.info("peer %s %s", ident, "joined" if up else "left (stale)")
-                if role == "world" and not up:
-                    log.info("world left: finishing what is queued, then stopping")
-                    world_left = True
+                if role == "world":
+                    world.on_alive(up)
             # lockstep, waiting for the peers' gossip of a tick: poll it briskly
             got = inbox.take(timeout=LOCKSTEP_POLL_S if loop.pending is not None else IDLE_POLL_S)
             loop.cpu.mark(None)
             msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
             loop.cpu.mark("receive")
+            world.ended |= any(c == "end" for c, _ in msgs)
             loop.on_messages(msgs)  # type: ignore[arg-type]
             loop.maybe_finish(live_agents, expected)
-            if world_left and not msgs and inbox.pending == 0:
+            if world.gave_up():
+                exit_code = 1
+                break
+            if world.finished and not msgs and inbox.pending == 0:
                 if loop.pending is not None:
                     loop.deadline = 0.0  # no more gossip will come for it
                     loop.maybe_finish(live_agents, expected)
@@ -231,7 +268,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         core.journal.close()
     if viz is not None:
         viz.close()
-    return 0
+    return exit_code
 
 
 def refit_cpu(ms: list[float]) -> dict[str, float]:

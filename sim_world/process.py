@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 from threadpoolctl import threadpool_limits
 
-from sim_world.core import WorldParams, initial_state, step
+from sim_world.core import WorldParams, WorldState, initial_state, step
+from sim_world.journal import StateJournal, load_states
 from sim_world.wire import CommandBook, sense_messages, truth_message
 from swarm.faults import delivered_senses
 from swarm.inbox import Inbox
@@ -42,7 +43,9 @@ class WorldOptions:
     start_timeout_s: float = 60.0
     wait_logger: bool = False
     logger_drain_s: float = 600.0  # after the end mark, how long to wait for the logger to leave
+    logger_return_s: float = 60.0  # lockstep with wait_logger: how long a tick waits for a logger that left
     stats_file: str | None = None
+    checkpoint: str | None = None  # the state journal; an existing one means a restart: resume from it
 
 
 def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: float) -> None:
@@ -54,17 +57,38 @@ def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: floa
         log.warning("the logger is still draining after %.0f s; leaving", limit_s)
 
 
+class LoggerWait:
+    """Lockstep with ``wait_logger``: a tick waits while the logger is down (it is being
+    restarted: nothing published meanwhile would be recorded), up to ``limit_s`` each time."""
+
+    def __init__(self, alive: Liveliness, enabled: bool, limit_s: float) -> None:
+        self.alive, self.enabled, self.limit_s = alive, enabled, limit_s
+        self.gone_at: float | None = None
+
+    def present(self, tick: int) -> bool:
+        if not self.enabled or self.alive.alive("logger"):
+            self.gone_at = None
+            return True
+        if self.gone_at is None:
+            self.gone_at = time.monotonic()
+            log.warning("tick %d: the logger left; waiting up to %.0f s for it", tick, self.limit_s)
+        return time.monotonic() - self.gone_at > self.limit_s
+
+
 def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
     keys = KeySpace(sc.ns_name)
     p = WorldParams.from_scenario(sc)
-    state = initial_state(p)
+    resumed = load_states(opts.checkpoint, sc.restart.history_ticks + 1) if opts.checkpoint else []
+    state = resumed[-1] if resumed else initial_state(p)
+    journal = StateJournal(opts.checkpoint) if opts.checkpoint else None
+    resumed_at = state.tick if resumed else None
     inbox = Inbox(keys)
     book = CommandBook(p)
     lockstep = sc.clock == "lockstep"
-    stats = {"sent": 0, "deadline_misses": 0, "overruns": 0, "ticks_completed": 0, "resends": 0,
-             "senses_dropped": 0}
+    stats = {"sent": 0, "deadline_misses": 0, "overruns": 0, "resends": 0,
+             "senses_dropped": 0, "ticks_completed": state.tick, "resumed_at_tick": resumed_at}
     with open_session(ep) as session:
         sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}
         truth_pub = declare_pub(session, keys.truth)
@@ -73,9 +97,13 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         inbox.pull("cmd", sub)
         # a restarted agent fetches the senses it missed while it was down
         history = SenseHistory(keys, sc.restart.history_ticks)
+        refill(history, resumed[:-1], p, sc)
+        if resumed:
+            log.info("resumed from %s at tick %d", opts.checkpoint, state.tick)
         queryable = session.declare_queryable(keys.all_history, history.on_query)
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("world", "w0"))
+        logger = LoggerWait(alive, opts.wait_logger, opts.logger_return_s)
         # wait for every agent (and the logger when asked) before tick 0
         t0 = time.monotonic()
         want = set(p.robot_ids)
@@ -93,9 +121,11 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         log.info("all %d agents alive; starting %s (%s)", len(want), sc.name, sc.clock)
         period = sc.dt / sc.speed
         next_t = t_run = time.monotonic()
-        for tick in range(sc.ticks):
+        for tick in range(state.tick, sc.ticks):
             if stop.is_set():
                 break
+            if journal is not None:
+                journal.write(state)  # before anything of this tick leaves
             book.reset(tick, keep_latest=not lockstep)
             truth_pub.put(encode(truth_message(state, p)))
             senses = delivered_senses(sense_messages(state, p), sc, tick)
@@ -110,7 +140,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                 last_send = time.monotonic()
                 while not stop.is_set():
                     live = alive.alive("agent") & set(payloads)  # a robot whose sense was lost sends nothing
-                    if live <= book.have:
+                    if live <= book.have and logger.present(tick):
                         break
                     now = time.monotonic()
                     if now > deadline:
@@ -156,4 +186,14 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         sub.undeclare()
         queryable.undeclare()
         alive.close()
+    if journal is not None:
+        journal.close()
     return 0 if stats["ticks_completed"] == sc.ticks else 130
+
+
+def refill(history: SenseHistory, states: list[WorldState], p: WorldParams, sc: Scenario) -> None:
+    """A restarted world's sense history, recomputed from the journaled states (senses are pure
+    functions of the state, faults of the seed): a later agent restart still finds its samples."""
+    for st in states:
+        for m in delivered_senses(sense_messages(st, p), sc, st.tick):
+            history.add(m.robot, st.tick, encode(m))

@@ -5,7 +5,9 @@ Subjects are matched by the common name of the certificate a node presents over 
 
 * the world may put ``NS/world/**``, and hears the agents' commands;
 * agent ``rX`` may put only ``NS/agent/rX/**`` and declare only its own liveliness token; it hears
-  its own ``sense`` and every agent's ``gossip``, and nothing else (no ``NS/world/truth``);
+  its own ``sense``, every agent's ``gossip`` and the world's end mark, and nothing else (no
+  ``NS/world/truth``); it may query only its own sense history (``NS/world/rX/history``), which
+  only the world answers;
 * the logger hears ``NS/world/**`` and the agents' estimates; the monitor (``swarm run``'s progress
   bar) hears the truth and the estimates; neither puts anything;
 * everyone may follow the liveliness tokens of the run.
@@ -28,6 +30,18 @@ LIVELINESS_OUT = ["liveliness_token", "reply"]
 
 def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> dict[str, Any]:
     return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys}
+
+
+def _queries(name: str, asks: list[str], answers: list[str]) -> list[dict[str, Any]]:
+    """Queries the subject may send (``asks``, and get the replies) or answer (``answers``)."""
+    rules = []
+    if asks:
+        rules += [_rule(f"{name}-ask", ["query"], ["ingress"], asks),
+                  _rule(f"{name}-ask-reply", ["reply", "declare_queryable"], ["egress"], asks)]
+    if answers:
+        rules += [_rule(f"{name}-answer", ["declare_queryable", "reply"], ["ingress"], answers),
+                  _rule(f"{name}-answer-query", ["query"], ["egress"], answers)]
+    return rules
 
 
 def _node(name: str, puts: list[str], hears: list[str], token: str, keys: KeySpace) -> list[dict[str, Any]]:
@@ -60,12 +74,15 @@ def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
         common_name("monitor", NODE_IDS["monitor"]): ([], [keys.truth, keys.all_estimates],
                                                        f"{ns}/alive/monitor/{NODE_IDS['monitor']}"),
     }
+    world = common_name("world", NODE_IDS["world"])
+    queries: dict[str, tuple[list[str], list[str]]] = {world: ([], [keys.all_history])}  # (asks, answers)
     for rid in robots:
-        nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip],
+        nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip, keys.end],
                                             keys.alive("agent", rid))
+        queries[common_name("agent", rid)] = ([keys.history(rid)], [])  # a restarted agent's missed senses
     rules, subjects, policies = [], [], []
     for name, (puts, hears, token) in nodes.items():
-        mine = _node(name, puts, hears, token, keys)
+        mine = _node(name, puts, hears, token, keys) + _queries(name, *queries.get(name, ([], [])))
         rules += mine
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})

@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     _net_args(w)
     w.add_argument("--wait-logger", action="store_true", help="wait for a logger before tick 0")
     w.add_argument("--deadline", type=float, default=10.0, help="lockstep seconds per tick before a miss")
+    w.add_argument("--checkpoint", metavar="FILE",
+                   help="journal each tick's state to FILE; if FILE exists, resume from it (a restart)")
     a = sub.add_parser("agent", help="one robot's agent")
     _net_args(a)
     a.add_argument("--robot", required=True)
@@ -62,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("--out", type=Path, required=True)
     lg.add_argument("--recording-id")
     lg.add_argument("--rrd-name", default="recording.rrd")
+    lg.add_argument("--append", action="store_true",
+                    help="a restarted logger: add to the CSV files already in --out (a fresh recording part)")
     b = sub.add_parser("bench", help="benchmarks and paper reproduction")
     b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "load",
                                           "all"])
@@ -174,7 +178,7 @@ def dispatch(args: argparse.Namespace) -> int:
         from sim_world.process import main as world_main
 
         return world_main(sc, ep, WorldOptions(deadline_s=args.deadline, wait_logger=args.wait_logger,
-                                               stats_file=args.stats))
+                                               stats_file=args.stats, checkpoint=args.checkpoint))
     if cmd == "agent":
         from agents.process import AgentOptions
         from agents.process import main as agent_main
@@ -191,7 +195,8 @@ def dispatch(args: argparse.Namespace) -> int:
         from swarm.logger import main as logger_main
 
         return logger_main(sc, args.out, ep, LoggerOptions(recording_id=args.recording_id,
-                                                           rrd_name=args.rrd_name, stats_file=args.stats))
+                                                           rrd_name=args.rrd_name, stats_file=args.stats,
+                                                           append=args.append))
     raise AssertionError(cmd)
 
 

@@ -46,6 +46,7 @@ PLAIN_PROGRESS_S = 5.0
 PROGRESS_RING = 64
 PROGRESS_PERIOD_S = 0.1
 LOGGER_DRAIN_S = 600.0  # after the world's end: the logger writes whatever it still has queued
+WORLD_STOPPED = 130  # the world's code when a signal stopped it early (it sent its end mark)
 
 
 def child_env() -> dict[str, str]:
@@ -65,14 +66,17 @@ class Child:
     proc: subprocess.Popen[bytes] | None = None
     critical: bool = True
     restarts: int = 0
+    restart_args: tuple[str, ...] = ()  # added to the command when it is started again
 
     def restart(self) -> None:
         """Start again after a crash: the same command, a fresh recording part (the dead one's
         has no footer), the log appended to."""
         self.restarts += 1
-        if "--rrd" in self.argv:
-            i = self.argv.index("--rrd") + 1
-            self.argv[i] = str(Path(self.argv[i]).with_suffix(f".restart{self.restarts}.rrd"))
+        for flag in ("--rrd", "--rrd-name"):
+            if flag in self.argv:
+                i = self.argv.index(flag) + 1
+                self.argv[i] = str(Path(self.argv[i]).with_suffix(f".restart{self.restarts}.rrd"))
+        self.argv += [a for a in self.restart_args if a not in self.argv]
         with self.log_path.open("a") as f:
             code = self.proc.returncode if self.proc is not None else None
             f.write(f"--- swarm run: {self.name} exited with code {code}; restart {self.restarts} ---\n")
@@ -222,9 +226,10 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,
                                      "--stats", str(logs / "logger.stats.json"),
                                      "--recording-id", recording_id, "--rrd-name", "logs/logger.rrd"),
-                      logs / "logger.log"))
+                      logs / "logger.log", restart_args=("--append",)))
     kids.append(Child("world", _cli("world", *common, *world_net, "--wait-logger",
-                                    "--stats", str(logs / "world.stats.json")), logs / "world.log"))
+                                    "--stats", str(logs / "world.stats.json"),
+                                    "--checkpoint", str(out / "checkpoints" / "world.jsonl")), logs / "world.log"))
     return kids
 
 
@@ -251,7 +256,9 @@ def stop_all(kids: list[Child], grace: float = STOP_GRACE_S) -> None:
 
 def merge_recordings(out: Path) -> None:
     """Merge the logger's and agents' part files into ``recording.rrd`` (one recording id)."""
-    parts = [str(p) for p in [out / "logs" / "logger.rrd", *sorted((out / "logs").glob("agent-*.rrd"))]
+    logs = out / "logs"
+    parts = [str(p) for p in [logs / "logger.rrd", *sorted(logs.glob("logger.restart*.rrd")),
+                              *sorted(logs.glob("agent-*.rrd"))]
              if p.exists() and p.stat().st_size > 0]
     target = out / "recording.rrd"
     rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
@@ -303,9 +310,11 @@ def _supervise(kids: list[Child], world: Child, policy: Restart) -> ProcessFailu
 
 
 def _may_restart(k: Child, world: Child, policy: Restart) -> bool:
+    """Agents and the logger while the world runs; the world itself unless it finished."""
     assert world.proc is not None
-    return (k.name.startswith("agent-") and policy.agents and k.restarts < policy.max_per_agent
-            and world.proc.poll() is None)
+    if not policy.enabled or k.restarts >= policy.max_per_process or k.name == "router":
+        return False
+    return k is world or world.proc.poll() is None
 
 
 def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool = False) -> int:
@@ -355,6 +364,9 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                 if math.isnan(startup_s) and want <= alive.alive("agent"):
                     startup_s = time.monotonic() - t_start
                 failure = _supervise(kids, world, sc.restart)
+                if world.proc.poll() not in (None, 0, WORLD_STOPPED) and _may_restart(world, world, sc.restart):
+                    world.restart()  # it resumes from its journal; agents and logger wait for it
+                    continue
                 if failure or world.proc.poll() is not None:
                     break
                 for sub, handle in subs:

@@ -5,7 +5,9 @@ Writes ``truth.csv``, ``sense.csv``, ``estimates.csv``, ``ap_estimates.csv``, ``
 everything up to the world's end-of-run mark (``NS/world/end``, sent after the last tick's truth
 and senses) however far behind it is, then waits for every live agent's estimate of the last
 tick. It also stops when the world leaves without a mark, or on SIGTERM; in every case it writes
-the CSV files in canonical order and closes the recording with its footer.
+the CSV files in canonical order and closes the recording with its footer. A world that leaves
+without the mark crashed: the logger waits for it to come back. ``--append`` (a restarted logger)
+adds to the files a dead logger left, a torn last row included (canonical order drops it).
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ class LoggerOptions:
     recording_id: str | None = None
     rrd_name: str = "recording.rrd"
     stats_file: str | None = None
-    world_grace_s: float = 2.0
+    world_timeout_s: float = 600.0  # a world that left without its end mark crashed: wait this long for it
+    append: bool = False  # a restarted logger: add to the run folder's files
     # after the end mark and every live agent's last estimate: this long without a message
     # (an agent's last estimate and its leaving travel on different zenoh channels)
     quiet_s: float = 0.5
@@ -52,9 +55,9 @@ class LoggerOptions:
 class Recorder:
     """Turns validated messages into CSV rows (everything) and the recording (:class:`SwarmView`)."""
 
-    def __init__(self, sc: Scenario, out: Path, rec: rr.RecordingStream) -> None:
+    def __init__(self, sc: Scenario, out: Path, rec: rr.RecordingStream, append: bool = False) -> None:
         self.sc = sc
-        self.csv = CsvSet(out)
+        self.csv = CsvSet(out, append=append)
         self.rec = rec
         self.est_seen: set[tuple[str, int]] = set()
         self.sense_seen: set[tuple[str, int]] = set()
@@ -123,7 +126,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     keys = KeySpace(sc.ns_name)
     inbox = Inbox(keys, maxsize=0)  # unbounded: a slow logger falls behind, it never drops
     rec = open_recording(str(out / opts.rrd_name), opts.recording_id or sc.recording_id)
-    recorder = Recorder(sc, out, rec)
+    recorder = Recorder(sc, out, rec, append=opts.append)
     handlers = {"truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
                 "end": recorder.on_end}
     world_gone_at: float | None = None
@@ -161,8 +164,9 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                              recorder.end.ticks_completed)
                     break
                 if (recorder.end is None and world_gone_at is not None
-                        and time.monotonic() - world_gone_at > opts.world_grace_s and quiet > opts.quiet_s):
-                    log.warning("world left without its end-of-run mark; stopping at tick %d", recorder.last_tick)
+                        and time.monotonic() - world_gone_at > opts.world_timeout_s and quiet > opts.quiet_s):
+                    log.warning("world left without its end-of-run mark and did not come back within %.0f s; "
+                                "stopping at tick %d", opts.world_timeout_s, recorder.last_tick)
                     break
             if inbox.rejected_total:
                 rec.log("events", rr.TextLog(f"rejected messages: {dict(inbox.rejected)}",

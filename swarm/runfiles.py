@@ -76,7 +76,8 @@ def canonicalize(path: Path) -> int:
     if header is None:
         return 0
     idx = [header.index(c) for c in SORT_COLUMNS[path.name] if c in header]
-    unique = list(dict.fromkeys(map(tuple, rows)))
+    # a row torn by a killed writer has too few fields (or a bad number): dropped
+    unique = [r for r in dict.fromkeys(map(tuple, rows)) if len(r) == len(header) and r[0].isdigit()]
     try:  # the common case, fast: integer ticks, robot ids r<k>, then the AP id as text
         unique.sort(key=_fast_key(path.name, header))
     except ValueError:  # anything else: natural order field by field
@@ -108,15 +109,21 @@ class CsvSet:
         "timing.csv": ["tick", "robot", "hgp_ms", "cycle_ms", "samples"],
     }
 
-    def __init__(self, out: Path) -> None:
+    def __init__(self, out: Path, append: bool = False) -> None:
         self.out = out
         self._files: dict[str, IO[str]] = {}
         self.writers = {}
         for name, header in self.HEADERS.items():
-            f = (out / name).open("w", newline="", encoding="utf-8")
+            path = out / name
+            had = append and path.exists() and path.stat().st_size > 0
+            if had and not path.read_bytes().endswith(b"\n"):
+                with path.open("a", encoding="utf-8") as torn:
+                    torn.write("\n")  # a row cut short by a kill stays alone on its line
+            f = path.open("a" if had else "w", newline="", encoding="utf-8")
             self._files[name] = f
             w = csv.writer(f)
-            w.writerow(header)
+            if not had:
+                w.writerow(header)
             self.writers[name] = w
 
     def row(self, name: str, values: Row) -> None:

@@ -165,12 +165,13 @@ class Faults(_Frozen):
 
 
 class Restart(_Frozen):
-    """Supervision by ``swarm run``: a dead agent is started again (up to ``max_per_agent`` times)
-    and resumes from its checkpoint; the world keeps each robot's last ``history_ticks`` sense
-    samples for it to fetch what it missed while it was down."""
+    """Supervision by ``swarm run``: an agent, the world or the logger that dies is started again
+    (up to ``max_per_process`` times each) and resumes from its checkpoint in the run folder; the
+    world keeps each robot's last ``history_ticks`` sense samples for a restarted agent to fetch
+    what it missed while it was down. The router is not restarted."""
 
-    agents: bool = True
-    max_per_agent: Annotated[int, Field(ge=0, le=100)] = 3
+    enabled: bool = True
+    max_per_process: Annotated[int, Field(ge=0, le=100)] = 3
     history_ticks: Annotated[int, Field(ge=0, le=1_000_000)] = 3000
 
 

@@ -77,3 +77,49 @@ def test_sigkilled_agent_is_restarted_and_loses_no_sample(tmp_path: Path) -> Non
     from rerun.chunk import RrdReader
 
     assert RrdReader(out / "recording.rrd").recordings()  # the dead part has no footer: merged anyway
+
+
+def _estimates(run: Path) -> dict[tuple[str, str, str], tuple[str, ...]]:
+    with (run / "estimates.csv").open() as f:
+        return {(r["tick"], r["observer"], r["target"]): tuple(r.values()) for r in csv.DictReader(f)}
+
+
+def _kill(proc: subprocess.Popen[str], role: str) -> None:
+    import psutil
+
+    pid = next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
+               if c.cmdline()[3:4] == [role])  # python -m swarm.cli <role> ...
+    os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
+def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tmp_path: Path) -> None:
+    ticks = 300
+    clean = tmp_path / "clean"
+    res = subprocess.run([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(clean), "--quiet",
+                          "--set", f"ticks={ticks}"], capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    out = tmp_path / "crash"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
+                             "--set", f"ticks={ticks}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "checkpoints" / "world.jsonl"
+    _wait_lines(journal, 100, proc)
+    _kill(proc, "world")
+    _wait_lines(journal, 200, proc)  # the restarted world goes on from its journal
+    _kill(proc, "logger")
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr + stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["restarts"] == 2 and summary["ticks_completed"] == ticks
+    launcher = json.loads((out / "logs" / "launcher.stats.json").read_text())
+    assert launcher["restarts_by_process"] == {"world": 1, "logger": 1}
+    # the world resumed bit for bit: every estimate recorded equals the clean run's; only what was
+    # published while the logger was down is missing
+    a, b = _estimates(clean), _estimates(out)
+    assert set(b) <= set(a) and all(a[k] == b[k] for k in b)
+    assert len(b) >= 0.97 * len(a)  # a lockstep world waits for the restarted logger
+    assert max(int(t) for t, _, _ in b) == ticks - 1
+    from rerun.chunk import RrdReader
+
+    assert RrdReader(out / "recording.rrd").recordings()

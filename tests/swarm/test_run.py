@@ -262,7 +262,7 @@ def test_killed_child_is_reported_by_name(tmp_path: Path) -> None:
     out = tmp_path / "kill"
     # restarts off: a dead agent ends the run (with them on, test_restart.py)
     proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
-                             "--set", "restart.agents=false"],
+                             "--set", "restart.enabled=false"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_ticks(out, 10, proc)
     victim = next(c for c in psutil.Process(proc.pid).children(recursive=True)

@@ -16,7 +16,7 @@ import zenoh
 
 from swarm.certs import common_name, issue, issue_run, node_files
 from swarm.keys import KeySpace
-from swarm.transport import Endpoints, free_tcp_locator, make_config
+from swarm.transport import Endpoints, SenseHistory, free_tcp_locator, make_config, query_all
 from tests.conftest import SCENARIOS
 
 PAPER = SCENARIOS / "paper_3robots.yaml"
@@ -202,3 +202,23 @@ def test_agent_r1_declares_only_its_own_liveliness_token(secure_router: tuple[st
         own.undeclare()
         forged.undeclare()
         sub.undeclare()
+
+
+def test_agent_r1_may_fetch_only_its_own_sense_history(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "world", "w0") as world, _as(entry, folder, "agent", "r1") as r1:
+        history = SenseHistory(KEYS, ticks=10)
+        for rid in ("r0", "r1"):
+            history.add(rid, 0, f"{rid}-sense".encode())
+        q = world.declare_queryable(KEYS.all_history, history.on_query)
+        try:
+            got: list[tuple[str, bytes]] = []
+            for _ in range(int(WAIT_S / 0.2)):  # the queryable takes a moment to reach the router
+                got = query_all(r1, KEYS.history("r1"), timeout=0.2)
+                if got:
+                    break
+            assert got == [(KEYS.history("r1"), b"r1-sense")]
+            assert query_all(r1, KEYS.history("r0"), timeout=1.0) == []  # r0's samples: denied
+            assert query_all(r1, KEYS.all_history, timeout=1.0) == []
+        finally:
+            q.undeclare()
