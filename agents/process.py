@@ -25,6 +25,7 @@ from swarm.keys import KeySpace
 from swarm.messages import Sense, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
+from swarm.status import serve
 from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session, query_all
 
 if TYPE_CHECKING:
@@ -220,6 +221,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
             recover(core, inbox, session, keys, robot)
         # alive only now: a lockstep world waits for live agents, and this one is ready
         token = session.liveliness().declare_token(keys.alive("agent", robot))
+        status = serve(session, keys, "agent", robot, lambda: core.tick)
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,
                  sc.agent.gp.mean, sc.agent.gp.kernel)
         world = WorldWatch(opts.world_timeout_s)
@@ -260,6 +262,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         write_stats(opts.stats_file, stats)
         log.info("agent %s done: %s", robot, stats)
         token.undeclare()
+        status.undeclare()
         for s in subs:
             s.undeclare()
         alive.close()

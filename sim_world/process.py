@@ -28,6 +28,7 @@ from swarm.keys import KeySpace
 from swarm.messages import End, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
+from swarm.status import serve
 from swarm.transport import Endpoints, SenseHistory, declare_pub, declare_pulled, open_session
 
 log = logging.getLogger("world")
@@ -103,6 +104,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         queryable = session.declare_queryable(keys.all_history, history.on_query)
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("world", "w0"))
+        status = serve(session, keys, "world", "w0", lambda: stats["ticks_completed"])
         logger = LoggerWait(alive, opts.wait_logger, opts.logger_return_s)
         # wait for every agent (and the logger when asked) before tick 0
         t0 = time.monotonic()
@@ -185,6 +187,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         token.undeclare()
         sub.undeclare()
         queryable.undeclare()
+        status.undeclare()
         alive.close()
     if journal is not None:
         journal.close()

@@ -32,15 +32,17 @@ def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> d
     return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys}
 
 
-def _queries(name: str, asks: list[str], answers: list[str]) -> list[dict[str, Any]]:
+def _queries(name: str, asks: list[str], answers: list[str], keys: KeySpace) -> list[dict[str, Any]]:
     """Queries the subject may send (``asks``, and get the replies) or answer (``answers``)."""
     rules = []
     if asks:
         rules += [_rule(f"{name}-ask", ["query"], ["ingress"], asks),
                   _rule(f"{name}-ask-reply", ["reply", "declare_queryable"], ["egress"], asks)]
     if answers:
+        # the query may be a wildcard over every node's status (swarm status): a key the answer's
+        # own does not include, so it is let through as such; the reply stays limited to ``answers``
         rules += [_rule(f"{name}-answer", ["declare_queryable", "reply"], ["ingress"], answers),
-                  _rule(f"{name}-answer-query", ["query"], ["egress"], answers)]
+                  _rule(f"{name}-answer-query", ["query"], ["egress"], [*answers, keys.all_status])]
     return rules
 
 
@@ -75,14 +77,20 @@ def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
                                                        f"{ns}/alive/monitor/{NODE_IDS['monitor']}"),
     }
     world = common_name("world", NODE_IDS["world"])
-    queries: dict[str, tuple[list[str], list[str]]] = {world: ([], [keys.all_history])}  # (asks, answers)
+    # (asks, answers): every node answers its own status queryable, the monitor (swarm status) asks
+    queries: dict[str, tuple[list[str], list[str]]] = {
+        world: ([], [keys.all_history, keys.status("world", NODE_IDS["world"])]),
+        common_name("logger", NODE_IDS["logger"]): ([], [keys.status("logger", NODE_IDS["logger"])]),
+        common_name("monitor", NODE_IDS["monitor"]): ([keys.all_status], []),
+    }
     for rid in robots:
         nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip, keys.end],
                                             keys.alive("agent", rid))
-        queries[common_name("agent", rid)] = ([keys.history(rid)], [])  # a restarted agent's missed senses
+        # a restarted agent fetches its missed senses
+        queries[common_name("agent", rid)] = ([keys.history(rid)], [keys.status("agent", rid)])
     rules, subjects, policies = [], [], []
     for name, (puts, hears, token) in nodes.items():
-        mine = _node(name, puts, hears, token, keys) + _queries(name, *queries.get(name, ([], [])))
+        mine = _node(name, puts, hears, token, keys) + _queries(name, *queries.get(name, ([], [])), keys)
         rules += mine
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from swarm.errors import InputError
+from swarm.errors import InputError, SwarmError
 from swarm.scenario import Scenario, load_scenario
 
 
@@ -39,6 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     r.add_argument("--viewer", action="store_true", help="open the rerun viewer on the live recording")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    st = sub.add_parser("status", help="list the live processes of a run (or of every run) behind an endpoint")
+    st.add_argument("scenario", nargs="?", help="scenario YAML file (default: every run's namespace)")
+    st.add_argument("--connect", required=True, metavar="ENDPOINT", help="a router's or the world's locator")
+    st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    st.add_argument("--certs", metavar="DIR", help="security.tls: the folder with a monitor certificate")
+    st.add_argument("--json", action="store_true")
     v = sub.add_parser("validate", help="check a scenario and print it resolved")
     v.add_argument("scenario")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -125,6 +131,24 @@ def _endpoints(args: argparse.Namespace, sc: Scenario):
     return dataclasses.replace(ep, tls=node_files(Path(folder), role, ident))
 
 
+STATUS_JOIN_MS = 5000  # swarm status fails fast on an endpoint nobody listens on
+
+
+def _status(args: argparse.Namespace) -> int:
+    from swarm.certs import NODE_IDS, node_files
+    from swarm.keys import KeySpace
+    from swarm.status import main as status_main
+    from swarm.transport import Endpoints
+
+    sc = _scenario(args) if args.scenario else None
+    ns = KeySpace(sc.ns_name).ns if sc is not None else "swarm/*"
+    folder = args.certs or (sc.security.certs if sc is not None else None)
+    tls = node_files(Path(folder), "monitor", NODE_IDS["monitor"]) if folder else None
+    ep = Endpoints("client", (), (args.connect,), False, tls=tls,
+                   extra={"connect/timeout_ms": STATUS_JOIN_MS, "connect/exit_on_failure": True})
+    return status_main(ep, ns, args.json)
+
+
 def dispatch(args: argparse.Namespace) -> int:
     cmd = args.command
     if cmd == "validate":
@@ -156,6 +180,8 @@ def dispatch(args: argparse.Namespace) -> int:
         summary = write_summary(args.run_dir)
         print(json.dumps(summary, indent=2, allow_nan=True) if args.json else format_table(summary))
         return 0
+    if cmd == "status":
+        return _status(args)
     if cmd == "bench":
         from swarm.experiments.bench import main as bench_main
 
@@ -208,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
         for line in exc.problems:
             print(f"error: {line}", file=sys.stderr)
         return 2
+    except SwarmError as exc:  # any other failure: exit 1 with the message, never a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -67,6 +67,14 @@ class KeySpace:
     def world_all(self) -> str:
         return f"{self.ns}/world/**"
 
+    def status(self, role: str, ident: str) -> str:
+        """A process's status queryable (``swarm status``)."""
+        return f"{self.ns}/status/{role}/{ident}"
+
+    @property
+    def all_status(self) -> str:
+        return f"{self.ns}/status/*/*"
+
     def alive(self, role: str, ident: str) -> str:
         if role not in ROLES:
             raise ValueError(f"role: expected one of {ROLES}, got {role!r}")

@@ -31,6 +31,7 @@ from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_s
 from swarm.recording import SwarmView, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
+from swarm.status import serve
 from swarm.transport import Endpoints, declare_pulled, open_session
 
 log = logging.getLogger("logger")
@@ -143,6 +144,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                 inbox.pull(channel, subs[-1])
             alive = Liveliness(session, keys)
             token = session.liveliness().declare_token(keys.alive("logger", "l0"))
+            status = serve(session, keys, "logger", "l0", lambda: recorder.last_tick)
             log.info("logger up, writing %s", out)
             while not stop.is_set():
                 for role, ident, up in alive.drain_events():
@@ -172,6 +174,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                 rec.log("events", rr.TextLog(f"rejected messages: {dict(inbox.rejected)}",
                                              level=rr.TextLogLevel.WARN))
             token.undeclare()
+            status.undeclare()
             for s in subs:
                 s.undeclare()
             alive.close()

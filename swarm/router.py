@@ -8,6 +8,7 @@ from swarm.acl import access_control
 from swarm.keys import KeySpace
 from swarm.proc import install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
+from swarm.status import serve
 from swarm.transport import Endpoints, open_session
 
 log = logging.getLogger("router")
@@ -21,8 +22,10 @@ def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file,
                                 extra=extra, tls=ep.tls)) as s:
         token = s.liveliness().declare_token(keys.alive("router", "z0"))
+        status = serve(s, keys, "router", "z0", lambda: None)
         log.info("router listening on %s", list(ep.listen))
         stop.wait()
+        status.undeclare()
         token.undeclare()
     write_stats(stats_file, process_usage())
     return 0

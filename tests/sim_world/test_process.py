@@ -24,6 +24,7 @@ import zenoh
 
 from swarm.keys import KeySpace
 from swarm.messages import Cmd, Sense, Truth, decode, encode
+from swarm.proc import Liveliness
 from swarm.transport import Endpoints, declare_pub, free_tcp_locator, open_session
 from tests.conftest import SCENARIOS
 
@@ -195,8 +196,13 @@ def test_world_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
 def test_world_stops_on_sigterm_while_waiting_for_agents(tmp_path: Path) -> None:
     """No agent ever appears: SIGTERM still ends the world promptly, with zero ticks done."""
     loc = free_tcp_locator()
-    with _world(tmp_path, loc, "ticks=5") as proc:
-        time.sleep(1.0)
+    with _world(tmp_path, loc, "ticks=5") as proc, open_session(_client_endpoints(loc)) as session:
+        # its token is declared once its signal handlers are in place, before it waits for agents
+        alive = Liveliness(session, KEYS)
+        t0 = time.monotonic()
+        while "w0" not in alive.alive("world") and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        assert "w0" in alive.alive("world")
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=5) == 130
         assert json.loads((tmp_path / "world.stats.json").read_text())["ticks_completed"] == 0

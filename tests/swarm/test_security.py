@@ -16,6 +16,7 @@ import zenoh
 
 from swarm.certs import common_name, issue, issue_run, node_files
 from swarm.keys import KeySpace
+from swarm.status import collect, serve
 from swarm.transport import Endpoints, SenseHistory, free_tcp_locator, make_config, query_all
 from tests.conftest import SCENARIOS
 
@@ -221,4 +222,23 @@ def test_agent_r1_may_fetch_only_its_own_sense_history(secure_router: tuple[str,
             assert query_all(r1, KEYS.history("r0"), timeout=1.0) == []  # r0's samples: denied
             assert query_all(r1, KEYS.all_history, timeout=1.0) == []
         finally:
+            q.undeclare()
+
+
+def test_only_the_monitor_reads_the_status_of_the_run(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "agent", "r1") as r1, _as(entry, folder, "monitor", "m0") as monitor, \
+            _as(entry, folder, "agent", "r0") as r0:
+        q = serve(r1, KEYS, "agent", "r1", lambda: 42)
+        r1_token = r1.liveliness().declare_token(KEYS.alive("agent", "r1"))
+        try:
+            nodes = []
+            for _ in range(int(WAIT_S / 0.2)):  # the queryable takes a moment to reach the router
+                nodes = [n for n in collect(monitor, KEYS.ns, timeout=0.2) if n.tick == 42]
+                if nodes:
+                    break
+            assert [(n.role, n.ident, n.alive) for n in nodes] == [("agent", "r1", True)]
+            assert query_all(r0, KEYS.all_status, timeout=1.0) == []  # an agent may not ask
+        finally:
+            r1_token.undeclare()
             q.undeclare()
