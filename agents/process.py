@@ -79,6 +79,7 @@ class AgentOptions:
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
     refit_budget_ms: float | None = None  # real time: refit worker CPU per sample (None: the default)
     checkpoint: str | None = None  # the journal file; an existing one means a restart: resume from it
+    viewer_url: str | None = None  # stream the maps live to this rerun viewer too
     world_timeout_s: float = WORLD_RETURN_S  # how long to wait for a world that died to come back
 
 
@@ -203,7 +204,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     viz = None
     if opts.rrd:
         from agents.viz import AgentViz  # rerun only where it is used
-        viz = AgentViz(robot, opts.rrd, opts.recording_id or sc.recording_id)
+        viz = AgentViz(robot, opts.rrd, opts.recording_id or sc.recording_id, opts.viewer_url)
     with open_session(ep) as session:
         pubs = {"gossip": declare_pub(session, keys.gossip(robot)),
                 "estimate": declare_pub(session, keys.estimate(robot)),

@@ -9,14 +9,14 @@ import rerun as rr
 
 from agents.ap_posterior import ApPosterior
 from agents.core import AgentCore
-from swarm.recording import ellipse95
+from swarm.recording import ellipse95, open_recording
 
 
 class AgentViz:
-    def __init__(self, robot: str, path: str, recording_id: str | None) -> None:
+    def __init__(self, robot: str, path: str, recording_id: str, viewer_url: str | None = None) -> None:
         self.robot = robot
-        self.rec = rr.RecordingStream("swarm", recording_id=recording_id)
-        self.rec.save(path)
+        # the logger's part carries the blueprint; an agent's adds its maps to the same recording
+        self.rec = open_recording(path, recording_id, viewer_url=viewer_url, with_blueprint=False)
 
     def log(self, tick: int, core: AgentCore) -> None:
         self.rec.set_time("tick", sequence=tick)

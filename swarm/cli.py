@@ -37,7 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario")
     r.add_argument("--out", type=Path)
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    r.add_argument("--viewer", action="store_true", help="open the rerun viewer on the live recording")
+    r.add_argument("--viewer", action="store_true", help="open the rerun viewer and stream the run to it live")
+    r.add_argument("--viewer-url", metavar="URL",
+                   help="stream live to a rerun viewer already running (rerun+http://HOST:PORT/proxy)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     st = sub.add_parser("status", help="list the live processes of a run (or of every run) behind an endpoint")
     st.add_argument("scenario", nargs="?", help="scenario YAML file (default: every run's namespace)")
@@ -60,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--robot", required=True)
     a.add_argument("--rrd", help="write this agent's GP maps and HGP windows to a rerun file")
     a.add_argument("--recording-id")
+    a.add_argument("--viewer-url", metavar="URL", help="also stream the maps live to this rerun viewer")
     a.add_argument("--peer-deadline", type=float, default=5.0)
     a.add_argument("--refit-budget", type=float, metavar="MS",
                    help="real time: refit worker CPU per sample, ms (default 1.0; swarm run shares the machine)")
@@ -69,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     _net_args(lg)
     lg.add_argument("--out", type=Path, required=True)
     lg.add_argument("--recording-id")
+    lg.add_argument("--viewer-url", metavar="URL", help="also stream the recording live to this rerun viewer")
     lg.add_argument("--rrd-name", default="recording.rrd")
     lg.add_argument("--append", action="store_true",
                     help="a restarted logger: add to the CSV files already in --out (a fresh recording part)")
@@ -161,7 +165,7 @@ def dispatch(args: argparse.Namespace) -> int:
         sc = _scenario(args)
         if args.out is not None and args.out.exists() and any(args.out.iterdir()):
             raise InputError(f"--out: expected a new or empty folder, got {str(args.out)!r} (not empty)")
-        return run(sc, args.out, viewer=args.viewer, quiet=args.quiet)
+        return run(sc, args.out, viewer=args.viewer, quiet=args.quiet, viewer_url=args.viewer_url)
     if cmd == "certs":
         from swarm import certs
 
@@ -215,14 +219,14 @@ def dispatch(args: argparse.Namespace) -> int:
                                                            stats_file=args.stats, rrd=args.rrd,
                                                            recording_id=args.recording_id,
                                                            refit_budget_ms=args.refit_budget,
-                                                           checkpoint=args.checkpoint))
+                                                           checkpoint=args.checkpoint, viewer_url=args.viewer_url))
     if cmd == "logger":
         from swarm.logger import LoggerOptions
         from swarm.logger import main as logger_main
 
         return logger_main(sc, args.out, ep, LoggerOptions(recording_id=args.recording_id,
                                                            rrd_name=args.rrd_name, stats_file=args.stats,
-                                                           append=args.append))
+                                                           append=args.append, viewer_url=args.viewer_url))
     raise AssertionError(cmd)
 
 

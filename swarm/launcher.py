@@ -34,7 +34,7 @@ from swarm.keys import KeySpace
 from swarm.messages import Estimate, Truth, decode
 from swarm.proc import Liveliness, process_usage, write_stats
 from swarm.scenario import Restart, Scenario
-from swarm.transport import Endpoints, as_tls, open_session, resolve_port_zero
+from swarm.transport import Endpoints, as_tls, free_tcp_locator, open_session, resolve_port_zero
 
 STOP_GRACE_S = 5.0
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
@@ -202,8 +202,9 @@ def refit_budget_ms(sc: Scenario) -> float:
 
 
 def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str,
-         certs: Path | None = None) -> list[Child]:
+         certs: Path | None = None, viewer_url: str | None = None) -> list[Child]:
     logs = out / "logs"
+    live = ["--viewer-url", viewer_url] if viewer_url else []
     mode = sc.network.mode
     secure = ["--certs", str(certs)] if certs is not None else []
     common = [str(scenario_file), "--mode", mode, *secure]
@@ -217,7 +218,7 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
     peer_net = ["--connect", entry] + (["--listen", "tcp/127.0.0.1:0"] if mode == "peer" else ["--listen-none"])
     maps = sc.robots.count <= AGENT_MAPS_MAX_ROBOTS
     for rid in sc.robots.ids:
-        rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id] if maps else []
+        rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id, *live] if maps else []
         kids.append(Child(f"agent-{rid}", _cli("agent", *common, "--robot", rid, *peer_net,
                                               "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd,
                                               "--refit-budget", f"{refit_budget_ms(sc):.4g}",
@@ -225,7 +226,7 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
                           logs / f"agent-{rid}.log"))
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,
                                      "--stats", str(logs / "logger.stats.json"),
-                                     "--recording-id", recording_id, "--rrd-name", "logs/logger.rrd"),
+                                     "--recording-id", recording_id, "--rrd-name", "logs/logger.rrd", *live),
                       logs / "logger.log", restart_args=("--append",)))
     kids.append(Child("world", _cli("world", *common, *world_net, "--wait-logger",
                                     "--stats", str(logs / "world.stats.json"),
@@ -261,9 +262,8 @@ def merge_recordings(out: Path) -> None:
                               *sorted(logs.glob("agent-*.rrd"))]
              if p.exists() and p.stat().st_size > 0]
     target = out / "recording.rrd"
-    rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
     if parts:
-        res = subprocess.run([rerun, "rrd", "merge", "--continue-on-error", "-o", str(target), *parts],
+        res = subprocess.run([rerun_binary(), "rrd", "merge", "--continue-on-error", "-o", str(target), *parts],
                              capture_output=True, timeout=120, check=False)
         if res.returncode == 0 and target.exists():
             return
@@ -317,7 +317,20 @@ def _may_restart(k: Child, world: Child, policy: Restart) -> bool:
     return k is world or world.proc.poll() is None
 
 
-def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool = False) -> int:
+def rerun_binary() -> str:
+    return shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+
+
+def open_viewer() -> str:
+    """Start the rerun viewer with its gRPC server on a free port; the URL processes stream to."""
+    port = int(free_tcp_locator().rsplit(":", 1)[1])
+    subprocess.Popen([rerun_binary(), "--port", str(port)], start_new_session=True,
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool = False,
+        viewer_url: str | None = None) -> int:
     t_start = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     out = out or Path("runs") / f"{sc.name}-{stamp}"
@@ -329,7 +342,9 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     (out / "endpoint").write_text((as_tls(entry) if certs else entry) + "\n")
     # the id every process would derive by itself: parts from hand-started hosts join the same recording
     recording_id = sc.recording_id
-    kids = plan(sc, out, scenario_file, entry, recording_id, certs)
+    if viewer and viewer_url is None:
+        viewer_url = open_viewer()  # the logger's recording and the agents' maps, live
+    kids = plan(sc, out, scenario_file, entry, recording_id, certs, viewer_url)
     world = next(k for k in kids if k.name == "world")
     logger = next(k for k in kids if k.name == "logger")
     stopping = threading.Event()
@@ -344,9 +359,6 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     try:
         for k in kids:
             k.start()
-        if viewer:
-            rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
-            subprocess.Popen([rerun, str(out / "logs" / "logger.rrd")], start_new_session=True)
         keys = KeySpace(sc.ns_name)
         watch = Endpoints("client" if sc.network.mode == "client" else "peer", (), (entry,), False,
                           tls=node_files(certs, "monitor", NODE_IDS["monitor"]) if certs else None)

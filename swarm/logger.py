@@ -48,6 +48,7 @@ class LoggerOptions:
     stats_file: str | None = None
     world_timeout_s: float = 600.0  # a world that left without its end mark crashed: wait this long for it
     append: bool = False  # a restarted logger: add to the run folder's files
+    viewer_url: str | None = None  # stream the recording live to this rerun viewer too
     # after the end mark and every live agent's last estimate: this long without a message
     # (an agent's last estimate and its leaving travel on different zenoh channels)
     quiet_s: float = 0.5
@@ -126,7 +127,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     out.mkdir(parents=True, exist_ok=True)
     keys = KeySpace(sc.ns_name)
     inbox = Inbox(keys, maxsize=0)  # unbounded: a slow logger falls behind, it never drops
-    rec = open_recording(str(out / opts.rrd_name), opts.recording_id or sc.recording_id)
+    rec = open_recording(str(out / opts.rrd_name), opts.recording_id or sc.recording_id, viewer_url=opts.viewer_url)
     recorder = Recorder(sc, out, rec, append=opts.append)
     handlers = {"truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
                 "end": recorder.on_end}

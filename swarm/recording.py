@@ -47,9 +47,13 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def open_recording(path: str, recording_id: str, app: str = "swarm") -> rr.RecordingStream:
+def open_recording(path: str, recording_id: str, app: str = "swarm", viewer_url: str | None = None,
+                   with_blueprint: bool = True) -> rr.RecordingStream:
+    """A recording written to ``path`` and, with ``viewer_url`` (``rerun+http://HOST:PORT/proxy``),
+    streamed live to that viewer too."""
     rec = rr.RecordingStream(app, recording_id=recording_id)
-    rec.save(path, default_blueprint=blueprint())
+    sinks = [rr.FileSink(path)] + ([rr.GrpcSink(viewer_url)] if viewer_url else [])
+    rec.set_sinks(*sinks, default_blueprint=blueprint() if with_blueprint else None)
     return rec
 
 

@@ -271,3 +271,37 @@ def test_killed_child_is_reported_by_name(tmp_path: Path) -> None:
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1
     assert "agent-r1" in err
+
+
+def test_viewer_url_streams_the_logger_and_the_agents_maps_live(tmp_path: Path) -> None:
+    """``swarm run --viewer-url``: what ``--viewer`` does with the viewer it opens, here with a
+    headless rerun that saves what it receives."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    from swarm.transport import free_tcp_locator
+
+    port = free_tcp_locator().rsplit(":", 1)[1]
+    live = tmp_path / "live.rrd"
+    rerun = str(Path(sys.executable).parent / "rerun")
+    server = subprocess.Popen([rerun, "--port", port, "--save", str(live)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        res = subprocess.run(
+            [sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(tmp_path / "v"), "--quiet",
+             "--set", "ticks=60", "--viewer-url", f"rerun+http://127.0.0.1:{port}/proxy"],
+            capture_output=True, text=True, timeout=300, check=False)
+        assert res.returncode == 0, res.stderr
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a stream saved by the viewer has no footer
+        reader = RrdReader(live)
+        entities = {str(c.entity_path) for c in reader.stream()}
+        [rec] = reader.recordings()
+    from swarm.scenario import load_scenario
+
+    assert rec.recording_id == load_scenario(tmp_path / "v" / "scenario.yaml").recording_id  # one recording
+    assert {"/world/robots/poses", "/agents/r0/ap0/posterior", "/agents/r2/ap0/samples"} <= entities
