@@ -117,6 +117,7 @@ class AgentCore:
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
         self.recovered = 0  # samples fetched from the world's history after a restart
+        self.gossip_dropped = 0  # gossip the fault model (faults.gossip_drop) did not send
         self.journal: Journal | None = None  # the checkpoint, when the process keeps one
 
     # ---------------------------------------------------------------- sensing
@@ -156,8 +157,11 @@ class AgentCore:
     def outgoing(self, tick: int) -> Gossip | None:
         """The gossip to publish at ``tick``: this tick's, or with ``faults.gossip_delay_ticks`` an
         older one; None when the fault model drops it or the real-time budget skips the tick."""
+        if not self.gossip_due(tick):
+            return None
         made = gossip_sent_at(self.sc.faults, self.sc.seed, self.index, tick)
-        if made is None or not self.gossip_due(tick):
+        if made is None:
+            self.gossip_dropped += 1
             return None
         return self._made.get(made)
 

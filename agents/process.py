@@ -258,6 +258,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                               "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
                               "resumed_samples": resumed, "recovered_samples": core.recovered,
+                              "gossip_dropped": core.gossip_dropped,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
                               "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
         write_stats(opts.stats_file, stats)

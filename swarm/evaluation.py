@@ -142,7 +142,7 @@ def collect_stats(run: Path) -> dict[str, Any]:
     hand-started processes too, given ``--stats logs/<name>.stats.json``)."""
     stats: dict[str, Any] = {"messages": {"sent": 0, "received": 0, "rejected": 0}, "deadline_misses": 0,
                              "overruns": 0, "skipped_ticks": 0, "gossip_bytes": 0, "gossip_count": 0,
-                             "second_sources": 0, "agent_samples": {},
+                             "second_sources": 0, "gossip_dropped": 0, "senses_dropped": 0, "agent_samples": {},
                              "cpu_s": {}, "rss_mb": {}}
     for f in sorted((run / "logs").glob("*.stats.json")):
         name = f.name.removesuffix(".stats.json")
@@ -155,7 +155,8 @@ def collect_stats(run: Path) -> dict[str, Any]:
             continue
         for k in ("sent", "received", "rejected"):
             stats["messages"][k] += int(d.get(k, 0))
-        for k in ("deadline_misses", "overruns", "skipped_ticks", "gossip_bytes", "gossip_count", "second_sources"):
+        for k in ("deadline_misses", "overruns", "skipped_ticks", "gossip_bytes", "gossip_count", "second_sources",
+                  "gossip_dropped", "senses_dropped"):
             stats[k] += int(d.get(k, 0))
         if name == "world":
             stats["world"] = d
@@ -192,6 +193,8 @@ def summarize(run: Path) -> dict[str, Any]:
         skipped_ticks=st["skipped_ticks"], cpu_s=st["cpu_s"], rss_mb=st["rss_mb"], wall_s=wall,
         second_sources=st["second_sources"],  # beyond SPEC: gossip heard from two sessions for one robot
     )
+    # beyond SPEC: what the fault model (scenario ``faults``) withheld, as the senders counted it
+    summary["faults_injected"] = {"gossip_dropped": st["gossip_dropped"], "senses_dropped": st["senses_dropped"]}
     summary["restarts"] = int(st.get("launcher", {}).get("restarts", 0))
     summary["samples_lost"] = samples_lost(run, st["agent_samples"])
     if "startup_s" in st.get("launcher", {}):

@@ -70,6 +70,12 @@ def test_faulty_distributed_lockstep_equals_the_in_process_run(tmp_path: Path) -
     summary = json.loads((out / "summary.json").read_text())
     assert summary["deadline_misses"] == 0 and summary["ticks_completed"] == 60
     assert summary["samples_lost"] == 0  # a sense the world dropped was never published: not lost by an agent
+    # the senders' own counts of what the fault model withheld, from the same draws
+    due = [(r, t) for r in range(3) for t in range(60) if not sense_lost(Faults(sense_drop=0.05), 10, r, t)]
+    f = load_scenario(out / "scenario.yaml").faults
+    assert summary["faults_injected"] == {
+        "senses_dropped": 180 - len(due),
+        "gossip_dropped": sum(gossip_sent_at(f, 10, r, t) is None for r, t in due)}
     assert any(sense_lost(Faults(sense_drop=0.05), 10, r, 59) for r in range(3))
     # the logger ended on its own once everything due was in, not after waiting for the lost one
     assert "end of run (60 ticks)" in (out / "logs" / "logger.log").read_text()
