@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from sim_world.noise import COMPASS, DRIFT_DIST, DRIFT_TURN, normal
 from sim_world.radio import Channel
+from sim_world.walls import Walls
 from swarm.errors import InputError
 from swarm.frames import wrap_angle
 from swarm.scenario import Scenario
@@ -45,17 +46,23 @@ class WorldParams:
     ap_ids: tuple[str, ...]
     robot_ids: tuple[str, ...]
     start: Array  # (N, 3) world-frame start poses
+    walls: Walls
 
     @staticmethod
     def from_scenario(sc: Scenario) -> WorldParams:
         r = sc.radio
+        walls = scenario_walls(sc)
         chans = tuple(Channel.make(i, ap.position, ap.rssi_d0, ap.path_loss_exponent,
                                    r.shadowing_std, r.shadowing_correlation, r.multipath_std,
-                                   r.quantize, sc.seed) for i, ap in enumerate(sc.access_points))
+                                   r.quantize, sc.seed, walls) for i, ap in enumerate(sc.access_points))
         start = start_poses(sc)
         return WorldParams(sc.seed, sc.dt, sc.arena.x, sc.arena.y, sc.robots.max_speed, MAX_TURN,
                            sc.robots.diameter, sc.sensors.compass_std, sc.sensors.odometry_drift_std,
-                           chans, tuple(ap.id for ap in sc.access_points), tuple(sc.robots.ids), start)
+                           chans, tuple(ap.id for ap in sc.access_points), tuple(sc.robots.ids), start, walls)
+
+
+def scenario_walls(sc: Scenario) -> Walls:
+    return Walls.make([(w.start, w.end, w.loss_db) for w in sc.radio.walls])
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,7 @@ class WorldState:
 def start_poses(sc: Scenario) -> Array:
     """Seeded, non-overlapping start poses inside the arena (or the scenario's own list)."""
     n, dia = sc.robots.count, sc.robots.diameter
+    walls = scenario_walls(sc)
     if isinstance(sc.robots.start, list):
         poses = np.array(sc.robots.start, dtype=float)
     else:
@@ -82,7 +90,7 @@ def start_poses(sc: Scenario) -> Array:
                                  f"robots of {dia} m in {sc.arena.width} x {sc.arena.height} m")
             p = np.array([rng.uniform(sc.arena.x[0] + margin, sc.arena.x[1] - margin),
                           rng.uniform(sc.arena.y[0] + margin, sc.arena.y[1] - margin)])
-            if all(np.hypot(*(p - q)) > 2.5 * dia for q in pts):
+            if all(np.hypot(*(p - q)) > 2.5 * dia for q in pts) and not (walls.distance(p) < dia).any():
                 pts.append(p)
         heading_rng = np.random.default_rng([sc.seed, 3])
         if sc.robots.heading == "same":
@@ -94,6 +102,10 @@ def start_poses(sc: Scenario) -> Array:
     d[np.diag_indices(n)] = np.inf
     if n > 1 and d.min() < dia:
         raise InputError(f"robots.start: expected poses at least {dia} m apart, got {d.min():.3f} m")
+    for i, pose in enumerate(poses):
+        if len(walls) and (gap := float(walls.distance(pose[:2]).min())) < dia / 2:
+            raise InputError(f"robots.start.{i}: expected a pose at least {dia / 2} m (a radius) from every "
+                             f"wall, got {gap:.3f} m")
     return poses
 
 
@@ -112,6 +124,8 @@ def _safe(pos: Array, i: int, others: Array, p: WorldParams) -> bool:
     r = p.diameter / 2
     if not (p.x_bounds[0] + r <= pos[0] <= p.x_bounds[1] - r
             and p.y_bounds[0] + r <= pos[1] <= p.y_bounds[1] - r):
+        return False
+    if p.walls.blocks(others[i, :2], pos, r):  # a wall is a border too: no closer than a radius
         return False
     if len(others) == 0:
         return True

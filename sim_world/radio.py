@@ -1,6 +1,9 @@
 """Radio channel of one AP (paper Eq. 12):
 
-    rssi = rssi_d0 - 10 eta log10(max(d, d_min)) - shadowing(x) - multipath
+    rssi = rssi_d0 - 10 eta log10(max(d, d_min)) - walls(x) - shadowing(x) - multipath
+
+``walls(x)`` is the sum of ``loss_db`` of every wall the AP-robot segment crosses
+(:mod:`sim_world.walls`).
 
 Shadowing is a spatial field fixed per (seed, AP): with ``shadowing_correlation = 0`` every 1 cm
 cell gets an independent draw (the paper's independent noise, yet a revisited place gives the same
@@ -18,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_world.noise import MULTIPATH, SHADOWING, normal
+from sim_world.walls import NO_WALLS, Walls
 
 Array = NDArray[np.float64]
 D_MIN = 0.05  # m: near-field clip
@@ -40,11 +44,12 @@ class Channel:
     seed: int
     omega: Array  # (F, 2) random frequencies (correlated field only)
     phase: Array  # (F,)
+    walls: Walls = NO_WALLS
 
     @staticmethod
     def make(index: int, position: tuple[float, float], rssi_d0: float, eta: float,
              shadowing_std: float, correlation: float, multipath_std: float, quantize: bool,
-             seed: int) -> Channel:
+             seed: int, walls: Walls = NO_WALLS) -> Channel:
         rng = np.random.default_rng([seed, SHADOWING, index])
         if correlation > 0:
             g = rng.normal(size=(N_FEATURES, 2)) / correlation
@@ -54,12 +59,12 @@ class Channel:
         else:
             omega, phase = np.zeros((0, 2)), np.zeros(0)
         return Channel(index, position, rssi_d0, eta, shadowing_std, correlation, multipath_std,
-                       quantize, seed, omega, phase)
+                       quantize, seed, omega, phase, walls)
 
     def mean(self, P: Array) -> Array:
-        """Deterministic path loss at ``P`` of shape (n, 2)."""
+        """Deterministic path loss at ``P`` of shape (n, 2), the walls' losses included."""
         d = np.hypot(P[:, 0] - self.position[0], P[:, 1] - self.position[1])
-        return self.rssi_d0 - 10.0 * self.eta * np.log10(np.maximum(d, D_MIN))
+        return self.rssi_d0 - 10.0 * self.eta * np.log10(np.maximum(d, D_MIN)) - self.walls.loss(P, self.position)
 
     def shadowing(self, P: Array) -> Array:
         """The fixed shadowing field at ``P`` (dB), shape (n,)."""

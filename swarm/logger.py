@@ -67,7 +67,8 @@ class Recorder:
         self.last_tick = -1
         self.end: End | None = None
         ap = {a.id: a.position for a in sc.access_points}
-        log_static_world(rec, (sc.arena.x, sc.arena.y), ap)
+        log_static_world(rec, (sc.arena.x, sc.arena.y), ap,
+                         [(w.start, w.end, w.loss_db) for w in sc.radio.walls])
         # the recording draws every tick of a small swarm, every k-th of a big one (the CSV files
         # always hold everything)
         every = max(1, math.ceil(sc.robots.count / VIS_ROBOTS_PER_TICK))

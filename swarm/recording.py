@@ -57,11 +57,19 @@ def open_recording(path: str, recording_id: str, app: str = "swarm", viewer_url:
     return rec
 
 
+WALL_COLOR = (120, 120, 140)
+
+
 def log_static_world(rec: rr.RecordingStream, arena: tuple[tuple[float, float], tuple[float, float]],
-                     aps: dict[str, tuple[float, float]]) -> None:
+                     aps: dict[str, tuple[float, float]],
+                     walls: list[tuple[tuple[float, float], tuple[float, float], float]] = ()) -> None:  # type: ignore[assignment]
     (x0, x1), (y0, y1) = arena
     rec.log("world/arena", rr.LineStrips2D([[(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]],
                                            colors=[(200, 200, 200)]), static=True)
+    if walls:
+        rec.log("world/walls", rr.LineStrips2D([[a, b] for a, b, _ in walls], colors=[WALL_COLOR],
+                                               radii=[0.02], labels=[f"-{db:g} dB" for _, _, db in walls]),
+                static=True)
     for name, (x, y) in aps.items():
         rec.log(f"world/ap/{name}", rr.Points2D([(x, y)], radii=[0.04], colors=[(255, 215, 0)],
                                                 labels=[name]), static=True)

@@ -57,11 +57,31 @@ class AccessPoint(_Frozen):
     path_loss_exponent: Annotated[float, Field(gt=0.5, le=8.0)] = 3.0
 
 
+Point = tuple[Annotated[float, Field(allow_inf_nan=False)], Annotated[float, Field(allow_inf_nan=False)]]
+
+
+class Wall(_Frozen):
+    """A straight wall from ``from`` to ``to`` (world frame, m); the signal crossing it loses
+    ``loss_db`` (see :mod:`sim_world.walls` for the grazing and end-point conventions)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    start: Point = Field(alias="from")
+    end: Point = Field(alias="to")
+    loss_db: NonNegFloat = 6.0
+
+    @model_validator(mode="after")
+    def _length(self) -> Wall:
+        if self.start == self.end:
+            raise ValueError(f"to: expected a point other than from, got {list(self.end)} for both")
+        return self
+
+
 class Radio(_Frozen):
     shadowing_std: NonNegFloat = 2.0
     shadowing_correlation: NonNegFloat = 0.0
     multipath_std: NonNegFloat = 2.0
     quantize: bool = False
+    walls: Annotated[list[Wall], Field(max_length=1000)] = Field(default_factory=list)
 
 
 StartPose = tuple[float, float, float]
@@ -258,7 +278,7 @@ class Scenario(_Frozen):
         return self.network.namespace or self.name
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+        return yaml.safe_dump(self.model_dump(mode="json", by_alias=True), sort_keys=False)
 
 
 # ----------------------------------------------------------------------------- loading
