@@ -5,6 +5,8 @@ are drawn around the robot in its own frame (it does not know the arena's frame)
 reached or when progress stalls (the world's safety filter stops a robot at a wall).
 ``source_seek`` (beyond the paper): goals on a small circle around the current AP estimate, so
 that samples are taken close to the source, where the path-loss curve is most informative.
+``explore`` (beyond the paper): goals chosen by :mod:`agents.explore` to shrink the AP posterior
+most; this function only follows them and says when a new one is wanted.
 ``rendezvous`` (paper Sec. VI): toward the mean of the neighbours' HGP-RL estimated positions and
 its own; stops once every neighbour is within ``tolerance``.
 """
@@ -88,6 +90,22 @@ def source_seek(st: WalkState, pose: tuple[float, float, float], rng: np.random.
         st = WalkState(goal=(ap[0] + radius * math.cos(a), ap[1] + radius * math.sin(a)))
     assert st.goal is not None
     return (st, *go_to(pose, st.goal, lim))
+
+
+EXPLORE_REPLAN_TICKS = 90  # about 3 s at the paper's 30 Hz: a new goal at least this often
+
+
+def explore(st: WalkState, pose: tuple[float, float, float], lim: MotionLimits,
+            planned: tuple[float, float] | None) -> tuple[WalkState, float, float, bool]:
+    """Follow the planner's goal; ``planned``: a goal just decided (None: keep the current one).
+    Returns the state, the command and whether a new goal is wanted (reached, stalled or old)."""
+    if planned is not None:
+        st = WalkState(goal=planned)
+    st, need = _advance(st, pose, lim, False)
+    if st.goal is None:
+        return st, 0.0, 0.0, True
+    lin, ang = go_to(pose, st.goal, lim)
+    return st, lin, ang, need or st.age >= EXPLORE_REPLAN_TICKS
 
 
 def rendezvous(st: WalkState, pose: tuple[float, float, float], rng: np.random.Generator,

@@ -10,15 +10,17 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from agents.ap_posterior import BASE_PRIOR, Gaussian2
-from agents.behaviors import MotionLimits, WalkState, random_walk, rendezvous, source_seek
+from agents.behaviors import MotionLimits, WalkState, explore, random_walk, rendezvous, source_seek
 from agents.channel import fused_prior
 from agents.checkpoint import Checkpoint, Journal
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
+from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
 from agents.relative import FrameView, RelativeFix, locate_neighbors
 from swarm.faults import gossip_sent_at
@@ -39,7 +41,8 @@ from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
-RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of source seeking before heading for the others
+RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
+EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
 
 
@@ -114,6 +117,7 @@ class AgentCore:
         rate = scenario.speed / scenario.dt
         self.gossip_every = 1 if self.lockstep else max(
             1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
+        self._plan: tuple[int, Future[object]] | None = None  # explore: (tick asked, the worker's job)
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
         self.recovered = 0  # samples fetched from the world's history after a restart
@@ -326,17 +330,45 @@ class AgentCore:
             fix = next((f for f in self.fixes.values() if f.ready), None)
             ap = (fix.x, fix.y, fix.var) if fix else None
             self.walk, lin, ang = source_seek(self.walk, self.pose, self.motion_rng, self.limits, ap)
-        elif behavior == "rendezvous" and self.estimator.samples < RENDEZVOUS_EXPLORE_SAMPLES:
-            # explore first: Eq. 11 from a few dozen samples is metres off, and robots that drive
-            # toward such estimates meet in the wrong place and stop there
-            fix = next((f for f in self.fixes.values() if f.ready), None)
-            ap = (fix.x, fix.y, fix.var) if fix else None
-            self.walk, lin, ang = source_seek(self.walk, self.pose, self.motion_rng, self.limits, ap)
+        elif behavior == "explore" or (behavior == "rendezvous"
+                                       and self.estimator.samples < RENDEZVOUS_EXPLORE_SAMPLES):
+            # rendezvous explores first: Eq. 11 from a few dozen samples is metres off, and robots
+            # that drive toward such estimates meet in the wrong place and stop there
+            lin, ang = self._explore()
         elif behavior == "rendezvous":
             pts = [(n.x, n.y) for n in neighbors.values()]
             self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, pts)
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
+        return lin, ang
+
+    def _belief(self) -> Belief | None:
+        """The least-known AP's posterior, for the explore planner (None before the first fit)."""
+        fits = [(f.var, a, f) for a, f in self.fixes.items() if f.ready and f.posterior is not None]
+        if not fits:
+            return None
+        _, ap, f = max(fits, key=lambda v: (v[0], v[1]))
+        h = self.estimator.hyper.get(ap)
+        resid = h.signal_var + h.noise_var if h is not None else self.sc.radio.multipath_std**2
+        return Belief(np.array([f.x, f.y]), f.cov2, float(f.posterior.beta.mean[1]), float(resid))
+
+    def _explore(self) -> tuple[float, float]:
+        """Follow the planned goal; ask the worker for a new one when wanted (random walk until
+        the first fit). Lockstep takes a plan exactly ``EXPLORE_LAG_TICKS`` after asking."""
+        planned = None
+        if self._plan is not None:
+            asked, job = self._plan
+            if (self.tick >= asked + EXPLORE_LAG_TICKS) if self.lockstep else job.done():
+                planned = job.result()  # type: ignore[assignment]
+                self._plan = None
+        belief = self._belief()
+        if belief is None:
+            self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
+            return lin, ang
+        self.walk, lin, ang, want = explore(self.walk, self.pose, self.limits, planned)
+        if want and self._plan is None and planned is None:
+            step = self.sc.robots.max_speed * self.sc.dt
+            self._plan = (self.tick, self.estimator.run_async(plan_goal, self.pose, belief, step))
         return lin, ang
 
     def close(self) -> None:

@@ -339,6 +339,14 @@ class RobotEstimator:
             hit = self._fixes[ap] = _posterior_fix(post)
         return hit
 
+    def run_async(self, fn: Callable[..., object], *args: object) -> Future[object]:
+        """Another pure job for the refit worker (inline without one): e.g. the explore planner."""
+        if self._pool is None:
+            done: Future[object] = Future()
+            done.set_result(fn(*args))
+            return done
+        return self._pool.submit(fn, *args)
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)

@@ -138,7 +138,7 @@ class HGPConfig(_Frozen):
 
 
 class AgentConfig(_Frozen):
-    behavior: Literal["random_walk", "source_seek", "rendezvous"] = "random_walk"
+    behavior: Literal["random_walk", "source_seek", "explore", "rendezvous"] = "random_walk"
     warmup_samples: Annotated[int, Field(ge=3)] = 10
     gp: GPConfig = GPConfig()
     hgp: HGPConfig = HGPConfig()

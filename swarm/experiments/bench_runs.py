@@ -65,6 +65,10 @@ ACCURACY_VARIANTS = {
     "ours (bayes)": ["agent.gp.mean=bayes"],
     "paper (constant)": ["agent.gp.mean=constant"],
     "path_loss": ["agent.gp.mean=path_loss"],
+    # behaviours, with our estimator (``ours`` is the scenario's own behaviour: random walk in most)
+    "random_walk": ["agent.gp.mean=bayes", "agent.behavior=random_walk"],
+    "source_seek": ["agent.gp.mean=bayes", "agent.behavior=source_seek"],
+    "explore": ["agent.gp.mean=bayes", "agent.behavior=explore"],
 }
 ORACLE_EVALS = 300  # oracle posteriors per robot and AP (every tick up to 300 ticks)
 

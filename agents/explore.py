@@ -1,0 +1,76 @@
+"""``explore``: goals chosen to shrink the robot's own AP posterior the most, in expectation.
+
+A candidate goal is scored by the expected trace of the AP posterior covariance after the samples
+the robot would take on its straight way there. Under the log-distance model (paper Eq. 12) a
+sample at ``x`` tells about the AP position ``c`` through the gradient of its mean,
+``g(x; c) = 10 eta / ln 10 * (x - c) / |x - c|^2``, so its Fisher information is
+``g g^T / s^2`` (``s^2``: the residual's variance, kernel signal plus noise). With the Gaussian
+posterior ``N(m, S)``:
+
+    score(goal) = E_c[ trace((S^-1 + sum_x J(x; c))^-1) ],   J(x; c) = n_x g(x; c) g(x; c)^T / s^2,
+
+the expectation over deterministic sigma points of ``c`` (the mean and 1.5 sigma along each
+principal axis), ``n_x`` the samples taken in each stretch of the way. Pure numpy, a few hundred
+microseconds: :class:`agents.core.AgentCore` runs it in the refit worker every few seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+LN10 = math.log(10.0)
+DIRECTIONS = 12  # candidate headings around the robot
+REACHES = (0.5, 1.0)  # m: candidate distances
+PATH_POINTS = 6  # stretches of the way to a candidate
+SIGMA_SPREAD = 1.5  # sigma points at +-1.5 sd along the posterior's axes
+MIN_RANGE = 0.05  # m: the channel's near-field clip
+
+
+@dataclass(frozen=True)
+class Belief:
+    """What the planner needs of the AP posterior and the channel (own frame)."""
+
+    mean: Array  # (2,)
+    cov: Array  # (2, 2)
+    eta: float  # path-loss exponent estimate
+    residual_var: float  # dB^2 per sample: kernel signal + noise
+
+
+def sigma_points(mean: Array, cov: Array) -> Array:
+    """(5, 2): the mean and +-``SIGMA_SPREAD`` sd along each principal axis."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    axes = vecs * np.sqrt(np.maximum(vals, 0.0))  # columns: principal semi-axes
+    return np.vstack([mean, mean + SIGMA_SPREAD * axes.T, mean - SIGMA_SPREAD * axes.T])
+
+
+def candidates(pose: tuple[float, float, float]) -> Array:
+    """(K, 2): goals on rings around the robot, the first heading straight ahead."""
+    ang = pose[2] + np.arange(DIRECTIONS) * (2 * math.pi / DIRECTIONS)
+    return np.vstack([np.column_stack([pose[0] + r * np.cos(ang), pose[1] + r * np.sin(ang)]) for r in REACHES])
+
+
+def expected_trace(pose: tuple[float, float, float], goals: Array, b: Belief, step: float) -> Array:
+    """(K,): the score of each goal (lower is better), ``step`` the distance between samples."""
+    t = (np.arange(PATH_POINTS) + 0.5) / PATH_POINTS
+    start = np.asarray(pose[:2], float)
+    X = start[None, None, :] + t[None, :, None] * (goals[:, None, :] - start[None, None, :])  # (K, P, 2)
+    n = np.hypot(*(goals - start).T) / PATH_POINTS / max(step, 1e-6)  # (K,) samples per stretch
+    C = sigma_points(b.mean, b.cov)  # (S, 2)
+    d = X[:, :, None, :] - C[None, None, :, :]  # (K, P, S, 2)
+    r2 = np.maximum((d * d).sum(-1), MIN_RANGE**2)
+    g = (10.0 * b.eta / LN10) * d / r2[..., None]
+    J = np.einsum("kpsi,kpsj->ksij", g, g) * (n[:, None, None, None] / b.residual_var)  # (K, S, 2, 2)
+    info = np.linalg.inv(b.cov + 1e-9 * np.eye(2))[None, None] + J
+    return np.trace(np.linalg.inv(info), axis1=-2, axis2=-1).mean(1)
+
+
+def plan_goal(pose: tuple[float, float, float], b: Belief, step: float) -> tuple[float, float]:
+    """The candidate goal with the lowest expected posterior trace (ties: the first)."""
+    goals = candidates(pose)
+    best = int(np.argmin(expected_trace(pose, goals, b, step)))
+    return float(goals[best, 0]), float(goals[best, 1])
