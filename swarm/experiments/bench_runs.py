@@ -33,6 +33,7 @@ from swarm.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 MEANS = ("constant", "path_loss")
+RENDEZVOUS_MEANS = ("constant", "bayes")  # the paper's, and ours (the default)
 NOISE_DB = (1, 2, 4, 6, 8)
 SCALE = ("scale_3x2_3robots", "scale_4x3_6robots", "scale_5x4_8robots", "scale_6x5_10robots")
 SUCCESS_SPREAD_M = 0.5  # rendezvous succeeds when every pair ends within this distance
@@ -216,7 +217,7 @@ def scalability(out: Path, seeds: list[int]) -> dict[str, dict[str, list[dict[st
 def rendezvous(out: Path, seeds: list[int]) -> dict[str, list[dict[str, float]]]:
     res: dict[str, list[dict[str, float]]] = {}
     t0 = time.monotonic()
-    for mean in MEANS:
+    for mean in RENDEZVOUS_MEANS:
         for seed in seeds:
             tag = f"rendezvous-{mean}-s{seed}"
             run = out / "runs" / tag
