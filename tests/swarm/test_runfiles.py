@@ -24,6 +24,26 @@ def test_canonical_order_is_numeric_and_drops_exact_duplicates(tmp_path: Path) -
     assert [line.split(",")[2] for line in ap.read_text().splitlines()[1:]] == ["a", "b"]
 
 
+def test_a_restarted_logger_appends_and_the_torn_row_is_dropped(tmp_path: Path) -> None:
+    from swarm.messages import Pose, Truth
+    from swarm.runfiles import CsvSet
+
+    def truth(tick: int) -> Truth:
+        return Truth(v=1, tick=tick, t=0.0, robots={"r0": Pose(x=1.0, y=2.0, theta=0.0)}, access_points={})
+
+    first = CsvSet(tmp_path)
+    first.truth(truth(0))
+    first.truth(truth(1))
+    first.flush()  # then the logger is killed in the middle of a row
+    with (tmp_path / "truth.csv").open("a") as f:
+        f.write("2,r0,1.0")
+    again = CsvSet(tmp_path, append=True)
+    again.truth(truth(3))
+    again.close()
+    lines = (tmp_path / "truth.csv").read_text().splitlines()
+    assert lines == ["tick,robot,x,y,theta", "0,r0,1.0,2.0,0.0", "1,r0,1.0,2.0,0.0", "3,r0,1.0,2.0,0.0"]
+
+
 class _Sample:
     def __init__(self, key: str, payload: bytes) -> None:
         self.key_expr = key
