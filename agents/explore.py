@@ -10,7 +10,8 @@ posterior ``N(m, S)``:
     score(goal) = E_c[ trace((S^-1 + sum_x J(x; c))^-1) ],   J(x; c) = n_x g(x; c) g(x; c)^T / s^2,
 
 the expectation over deterministic sigma points of ``c`` (the mean and 1.5 sigma along each
-principal axis), ``n_x`` the samples taken in each stretch of the way. Pure numpy, a few hundred
+principal axis), ``n_x`` the samples taken in each stretch of the way, ``|x - c|`` floored at
+``NEAR_FIELD_M``. Pure numpy, a few hundred
 microseconds: :class:`agents.core.AgentCore` runs it in the refit worker every few seconds.
 """
 
@@ -28,7 +29,11 @@ DIRECTIONS = 12  # candidate headings around the robot
 REACHES = (0.5, 1.0)  # m: candidate distances
 PATH_POINTS = 6  # stretches of the way to a candidate
 SIGMA_SPREAD = 1.5  # sigma points at +-1.5 sd along the posterior's axes
-MIN_RANGE = 0.05  # m: the channel's near-field clip
+# m: information closer than this to the AP counts as at this range. The log-distance model is at
+# its least reliable in the near field (the 5 cm clip, antenna patterns), and the 1/r gradient
+# there would park every robot on the AP, where its posterior grows overconfident (95 % coverage
+# fell to 0.77 over 1800 ticks with a 5 cm floor) and it stops exploring.
+NEAR_FIELD_M = 0.25
 
 
 @dataclass(frozen=True)
@@ -62,7 +67,7 @@ def expected_trace(pose: tuple[float, float, float], goals: Array, b: Belief, st
     n = np.hypot(*(goals - start).T) / PATH_POINTS / max(step, 1e-6)  # (K,) samples per stretch
     C = sigma_points(b.mean, b.cov)  # (S, 2)
     d = X[:, :, None, :] - C[None, None, :, :]  # (K, P, S, 2)
-    r2 = np.maximum((d * d).sum(-1), MIN_RANGE**2)
+    r2 = np.maximum((d * d).sum(-1), NEAR_FIELD_M**2)
     g = (10.0 * b.eta / LN10) * d / r2[..., None]
     J = np.einsum("kpsi,kpsj->ksij", g, g) * (n[:, None, None, None] / b.residual_var)  # (K, S, 2, 2)
     info = np.linalg.inv(b.cov + 1e-9 * np.eye(2))[None, None] + J

@@ -33,7 +33,7 @@ def test_information_uses_the_gradient_of_the_log_distance_mean() -> None:
 
 def _brute_score(pose: tuple[float, float, float], goal: np.ndarray, step: float) -> float:
     """The same expectation, one sigma point and one stretch at a time."""
-    from agents.explore import PATH_POINTS
+    from agents.explore import NEAR_FIELD_M, PATH_POINTS
 
     start = np.array(pose[:2])
     n = math.hypot(*(goal - start)) / PATH_POINTS / step
@@ -44,7 +44,7 @@ def _brute_score(pose: tuple[float, float, float], goal: np.ndarray, step: float
         for k in range(PATH_POINTS):
             x = start + (k + 0.5) / PATH_POINTS * (goal - start)
             d = x - c
-            g = (10.0 * B.eta / LN10) * d / max(float(d @ d), 0.05**2)
+            g = (10.0 * B.eta / LN10) * d / max(float(d @ d), NEAR_FIELD_M**2)
             info = info + n * np.outer(g, g) / B.residual_var
         total += float(np.trace(np.linalg.inv(info)))
     return total / len(pts)
