@@ -70,17 +70,19 @@ def test_a_sharper_posterior_needs_the_way_less() -> None:
 
 @pytest.mark.parametrize("background", [False, True])
 def test_explore_in_lockstep_gives_the_same_commands_with_or_without_the_worker(background: bool) -> None:
-    def commands(bg: bool) -> list[tuple[float, float]]:
+    def run(bg: bool) -> tuple[list[tuple[float, float]], list[object]]:
         core = AgentCore("r0", _scenario("agent.behavior=explore"), background=bg)
         rng = np.random.default_rng(3)
-        out = []
+        cmds, goals = [], []
         for k in range(240):
             core.on_sense(_sense(k, rng))
             _, cmd = core.finish(k)
-            out.append((cmd.linear, cmd.angular))
+            cmds.append((cmd.linear, cmd.angular))
+            goals.append(core.walk.goal)
         core.close()
-        return out
+        return cmds, goals
 
-    ref = commands(False)
-    assert commands(background) == ref
-    assert len(set(ref[120:])) > 10  # it moves, and not on one fixed goal
+    ref = run(False)
+    assert run(background) == ref
+    planned = {g for g in ref[1][60:] if g is not None}
+    assert len(planned) >= 3  # the planner was asked again and again, and its goals were taken
