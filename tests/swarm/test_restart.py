@@ -24,11 +24,20 @@ TICKS = 600
 KILL_AFTER_LINES = 200  # checkpoint lines of r1 (about 200 ticks) before it is killed
 
 
+def _cmdline(c: object) -> list[str]:
+    import psutil
+
+    try:
+        return c.cmdline()  # type: ignore[attr-defined]
+    except psutil.Error:  # a killed child not reaped yet (a zombie), or gone
+        return []
+
+
 def _agent(proc: subprocess.Popen[str], robot: str) -> int:
     import psutil
 
     return next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
-                if "--robot" in c.cmdline() and robot in c.cmdline())
+                if "--robot" in (cl := _cmdline(c)) and robot in cl)
 
 
 def _wait_lines(path: Path, n: int, proc: subprocess.Popen[str], timeout: float = 180) -> None:
@@ -90,7 +99,7 @@ def _kill(proc: subprocess.Popen[str], role: str) -> None:
     import psutil
 
     pid = next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
-               if c.cmdline()[3:4] == [role])  # python -m swarm.cli <role> ...
+               if _cmdline(c)[3:4] == [role])  # python -m swarm.cli <role> ...
     os.kill(pid, signal.SIGKILL)
 
 
@@ -125,3 +134,30 @@ def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tm
     from rerun.chunk import RrdReader
 
     assert RrdReader(out / "recording.rrd").recordings()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
+def test_an_agent_that_dies_more_often_than_the_cap_ends_the_run_naming_it(tmp_path: Path) -> None:
+    out = tmp_path / "cap"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
+                             "--set", "ticks=100000", "--set", "restart.max_per_process=1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "checkpoints" / "r1.jsonl"
+    _wait_lines(journal, 50, proc)
+    first = _agent(proc, "r1")
+    os.kill(first, signal.SIGKILL)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:  # until the restarted agent is up and journaling again
+        assert proc.poll() is None, proc.communicate()
+        try:
+            pid = _agent(proc, "r1")
+        except StopIteration:
+            pid = first
+        if pid != first and "recovered" in (out / "logs" / "agent-r1.log").read_text():
+            break
+        time.sleep(0.1)
+    os.kill(_agent(proc, "r1"), signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "agent-r1" in stderr
+    assert json.loads((out / "logs" / "launcher.stats.json").read_text())["restarts"] == 1
