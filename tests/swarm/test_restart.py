@@ -3,6 +3,7 @@ its checkpoint and the world's history, and no sample is lost. Real processes, r
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -11,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -40,6 +42,22 @@ def _agent(proc: subprocess.Popen[str], robot: str) -> int:
                 if "--robot" in (cl := _cmdline(c)) and robot in cl)
 
 
+@contextlib.contextmanager
+def _launched(*args: str) -> Iterator[subprocess.Popen[str]]:
+    """``swarm run`` in the background, stopped (SIGINT: it stops its children) if a test fails."""
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--quiet", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
 def _wait_lines(path: Path, n: int, proc: subprocess.Popen[str], timeout: float = 180) -> None:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
@@ -63,12 +81,10 @@ def test_history_window_is_bounded_and_answers_since() -> None:
 @pytest.mark.timeout(400)
 def test_sigkilled_agent_is_restarted_and_loses_no_sample(tmp_path: Path) -> None:
     out = tmp_path / "crash"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
-                             "--set", "clock=realtime", "--set", f"ticks={TICKS}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_lines(out / "checkpoints" / "r1.jsonl", KILL_AFTER_LINES, proc)
-    os.kill(_agent(proc, "r1"), signal.SIGKILL)
-    stdout, stderr = proc.communicate(timeout=300)
+    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}") as proc:
+        _wait_lines(out / "checkpoints" / "r1.jsonl", KILL_AFTER_LINES, proc)
+        os.kill(_agent(proc, "r1"), signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr + stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == 1
@@ -112,14 +128,13 @@ def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tm
                           "--set", f"ticks={ticks}"], capture_output=True, text=True, timeout=300, check=False)
     assert res.returncode == 0, res.stderr
     out = tmp_path / "crash"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
-                             "--set", f"ticks={ticks}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / "checkpoints" / "world.jsonl"
-    _wait_lines(journal, 100, proc)
-    _kill(proc, "world")
-    _wait_lines(journal, 200, proc)  # the restarted world goes on from its journal
-    _kill(proc, "logger")
-    stdout, stderr = proc.communicate(timeout=300)
+    with _launched("--out", str(out), "--set", f"ticks={ticks}") as proc:
+        _wait_lines(journal, 100, proc)
+        _kill(proc, "world")
+        _wait_lines(journal, 200, proc)  # the restarted world goes on from its journal
+        _kill(proc, "logger")
+        stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr + stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == 2 and summary["ticks_completed"] == ticks
@@ -140,24 +155,22 @@ def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tm
 @pytest.mark.timeout(400)
 def test_an_agent_that_dies_more_often_than_the_cap_ends_the_run_naming_it(tmp_path: Path) -> None:
     out = tmp_path / "cap"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
-                             "--set", "ticks=100000", "--set", "restart.max_per_process=1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / "checkpoints" / "r1.jsonl"
-    _wait_lines(journal, 50, proc)
-    first = _agent(proc, "r1")
-    os.kill(first, signal.SIGKILL)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 120:  # until the restarted agent is up and journaling again
-        assert proc.poll() is None, proc.communicate()
-        try:
-            pid = _agent(proc, "r1")
-        except StopIteration:
-            pid = first
-        if pid != first and "recovered" in (out / "logs" / "agent-r1.log").read_text():
-            break
-        time.sleep(0.1)
-    os.kill(_agent(proc, "r1"), signal.SIGKILL)
-    _, stderr = proc.communicate(timeout=120)
+    with _launched("--out", str(out), "--set", "ticks=100000", "--set", "restart.max_per_process=1") as proc:
+        _wait_lines(journal, 50, proc)
+        first = _agent(proc, "r1")
+        os.kill(first, signal.SIGKILL)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 120:  # until the restarted agent is up and has recovered
+            assert proc.poll() is None, proc.communicate()
+            try:
+                pid = _agent(proc, "r1")
+            except StopIteration:
+                pid = first
+            if pid != first and "recovered" in (out / "logs" / "agent-r1.log").read_text():
+                break
+            time.sleep(0.1)
+        os.kill(_agent(proc, "r1"), signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1 and "agent-r1" in stderr
     assert json.loads((out / "logs" / "launcher.stats.json").read_text())["restarts"] == 1
