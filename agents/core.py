@@ -129,10 +129,10 @@ class AgentCore:
         """Process tick ``s.tick``; returns the gossip to publish (the same one on a re-send)."""
         if s.tick == self.tick and self._gossip is not None:
             return self._gossip  # world re-sent this tick: idempotent
-        fresh = s.tick > self.tick
-        if not fresh and s.tick < self.tick:
+        if s.tick < self.tick:
             self.ignored += 1
             return None
+        fresh = s.tick > self.tick
         self._t_sense = self.clock()
         if fresh:
             self._learn(s)
@@ -348,9 +348,9 @@ class AgentCore:
         if not fits:
             return None
         _, ap, f = max(fits, key=lambda v: (v[0], v[1]))
-        h = self.estimator.hyper.get(ap)
-        resid = h.signal_var + h.noise_var if h is not None else self.sc.radio.multipath_std**2
-        return Belief(np.array([f.x, f.y]), f.cov2, float(f.posterior.beta.mean[1]), float(resid))
+        h = self.estimator.hyper[ap]  # a fix with a posterior comes from a fit with these
+        return Belief(np.array([f.x, f.y]), f.cov2, float(f.posterior.beta.mean[1]),
+                      float(h.signal_var + h.noise_var))
 
     def _explore(self) -> tuple[float, float]:
         """Follow the planned goal; ask the worker for a new one when wanted (random walk until

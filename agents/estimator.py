@@ -304,14 +304,9 @@ class RobotEstimator:
             if not self.deterministic and n < self._next_start.get(ap, 0):
                 continue
             fn, args = self._job(ap, gp, n)
-            if self._pool is None:
-                # inline: compute now, but apply at the same sample as a worker's result,
-                # so inline and background runs give identical estimates
-                done: Future[object] = Future()
-                done.set_result(_timed(fn, *args))
-                self._jobs[ap] = _Job(n, done)
-            else:
-                self._jobs[ap] = _Job(n, self._pool.submit(_timed, fn, *args))
+            # inline (no worker) it is computed now, but applied at the same sample as a worker's
+            # result, so inline and background runs give identical estimates
+            self._jobs[ap] = _Job(n, self.run_async(_timed, fn, *args))
 
     def locate(self, center: Array | tuple[float, float]) -> dict[str, ApFix]:
         """The AP estimate of every AP: the posterior (bayes), else HGP centred on ``center``."""
@@ -340,7 +335,8 @@ class RobotEstimator:
         return hit
 
     def run_async(self, fn: Callable[..., object], *args: object) -> Future[object]:
-        """Another pure job for the refit worker (inline without one): e.g. the explore planner."""
+        """A pure job for the refit worker, or computed inline without one: the refits, and the
+        explore planner."""
         if self._pool is None:
             done: Future[object] = Future()
             done.set_result(fn(*args))
