@@ -8,7 +8,7 @@ hyperparameters::
     {"seq": 13}                                   a tick estimated without a new sample
     {"hyper": {"ap0": [signal_var, length, noise_var]}}
 
-Appending a line is one ``write`` (line-buffered), so a SIGKILL loses at most the line being
+Appending a line is one ``write`` (:mod:`swarm.jsonl`), so a SIGKILL loses at most the line being
 written: :func:`load` skips a torn last line and counts it. A new process resumes from
 :func:`load`'s :class:`Checkpoint` (see :meth:`agents.core.AgentCore.restore`).
 """
@@ -18,10 +18,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
 
 from agents.gp import Hyper
 from swarm.errors import MessageError
+from swarm.jsonl import JsonLines, read_records
 from swarm.messages import Sense, decode
 
 
@@ -42,12 +42,12 @@ def load(path: str | Path) -> Checkpoint | None:
     p = Path(path)
     if not p.exists() or p.stat().st_size == 0:
         return None
+    records, torn = read_records(p)
     senses: list[Sense] = []
-    seq, torn = 0, 0
+    seq = 0
     hyper: dict[str, Hyper] = {}
-    for line in p.read_bytes().splitlines():
+    for rec in records:
         try:
-            rec = json.loads(line)
             if "sense" in rec:
                 senses.append(decode(json.dumps(rec["sense"]), Sense))
             if "hyper" in rec:
@@ -59,24 +59,21 @@ def load(path: str | Path) -> Checkpoint | None:
 
 
 class Journal:
-    """The writing side: one line per call, each flushed to the OS as it is written."""
+    """The writing side: one line per call (see :class:`swarm.jsonl.JsonLines`)."""
 
     def __init__(self, path: str | Path) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._f: IO[str] = open(path, "a", buffering=1, encoding="utf-8")
+        self._lines = JsonLines(path)
         self._hyper: dict[str, Hyper] = {}
 
     def tick(self, sense: Sense | None, seq: int) -> None:
-        rec = {"sense": sense.model_dump(mode="json"), "seq": seq} if sense is not None else {"seq": seq}
-        self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+        self._lines.write({"sense": sense.model_dump(mode="json"), "seq": seq} if sense is not None else {"seq": seq})
 
     def hyper(self, hyper: dict[str, Hyper]) -> None:
         """Write the hyperparameters when a refit changed them."""
         changed = {ap: h for ap, h in hyper.items() if self._hyper.get(ap) != h}
         if changed:
             self._hyper.update(changed)
-            rec = {ap: [h.signal_var, h.length, h.noise_var] for ap, h in changed.items()}
-            self._f.write(json.dumps({"hyper": rec}, separators=(",", ":")) + "\n")
+            self._lines.write({"hyper": {ap: [h.signal_var, h.length, h.noise_var] for ap, h in changed.items()}})
 
     def close(self) -> None:
-        self._f.close()
+        self._lines.close()

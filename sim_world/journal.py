@@ -8,31 +8,21 @@ idempotently) and goes on exactly as the dead one would have. Pure file IO, no z
 
 from __future__ import annotations
 
-import json
 from collections import deque
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 
 from sim_world.core import WorldState
-
-
-def _line(s: WorldState) -> str:
-    return json.dumps({"tick": s.tick, "poses": s.poses.tolist(), "odom": s.odom.tolist()},
-                      separators=(",", ":")) + "\n"
+from swarm.jsonl import JsonLines, read_records
 
 
 def load_states(path: str | Path, keep: int) -> list[WorldState]:
     """The last ``keep`` states of a journal in tick order (empty: no journal); a torn last line
     (a kill in the middle of a write) is skipped."""
-    p = Path(path)
-    if not p.exists():
-        return []
     out: deque[WorldState] = deque(maxlen=max(keep, 1))
-    for raw in p.read_bytes().splitlines():
+    for rec in read_records(path)[0]:
         try:
-            rec = json.loads(raw)
             out.append(WorldState(int(rec["tick"]), np.array(rec["poses"], float), np.array(rec["odom"], float)))
         except (ValueError, KeyError, TypeError):
             continue
@@ -40,14 +30,13 @@ def load_states(path: str | Path, keep: int) -> list[WorldState]:
 
 
 class StateJournal:
-    """Appends each tick's starting state, line-buffered (one ``write`` per tick)."""
+    """Appends each tick's starting state, one line per tick (:class:`swarm.jsonl.JsonLines`)."""
 
     def __init__(self, path: str | Path) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._f: IO[str] = open(path, "a", buffering=1, encoding="utf-8")
+        self._lines = JsonLines(path)
 
     def write(self, s: WorldState) -> None:
-        self._f.write(_line(s))
+        self._lines.write({"tick": s.tick, "poses": s.poses.tolist(), "odom": s.odom.tolist()})
 
     def close(self) -> None:
-        self._f.close()
+        self._lines.close()

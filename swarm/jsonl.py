@@ -1,0 +1,46 @@
+"""Append-only JSON-lines files: the checkpoints of the agents and of the world.
+
+Each record is one line, written with one ``write`` on a line-buffered file, so a SIGKILL loses at
+most the line being written; :func:`read_records` skips (and counts) a line that does not parse.
+Pure file IO, no zenoh.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import IO, Any
+
+
+class JsonLines:
+    """The writing side: one JSON object per line, each handed to the OS as it is written."""
+
+    def __init__(self, path: str | Path) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self._f: IO[str] = open(path, "a", buffering=1, encoding="utf-8")
+
+    def write(self, record: dict[str, Any]) -> None:
+        self._f.write(json.dumps(record, separators=(",", ":")) + "\n")
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def read_records(path: str | Path) -> tuple[list[dict[str, Any]], int]:
+    """Every record of the file (none if it does not exist) and the number of lines that did not
+    parse as a JSON object (a write cut short by a kill)."""
+    p = Path(path)
+    if not p.exists():
+        return [], 0
+    records, torn = [], 0
+    for line in p.read_bytes().splitlines():
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            torn += 1
+            continue
+        if isinstance(rec, dict):
+            records.append(rec)
+        else:
+            torn += 1
+    return records, torn
