@@ -23,7 +23,7 @@ from agents.core import AgentCore
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import Sense, encode
-from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
+from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.status import serve
 from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session, query_all
@@ -36,37 +36,6 @@ GIL_SWITCH_S = 0.001
 BATCH_MAX = 256  # messages taken from the inbox per loop turn
 LOCKSTEP_POLL_S = 0.001
 IDLE_POLL_S = 0.02
-WORLD_RETURN_S = 600.0
-
-
-class WorldWatch:
-    """The run ends when the world has sent its end-of-run mark and left. A world that leaves
-    without the mark crashed: keep running (learning nothing new) and wait for it to come back,
-    up to ``timeout_s``."""
-
-    def __init__(self, timeout_s: float) -> None:
-        self.timeout_s = timeout_s
-        self.ended = False
-        self.gone_at: float | None = None
-
-    def on_alive(self, up: bool) -> None:
-        if up and self.gone_at is not None:
-            log.info("world back after %.1f s", time.monotonic() - self.gone_at)
-        self.gone_at = None if up else time.monotonic()
-        if not up:
-            log.info("world left%s", ": finishing what is queued, then stopping" if self.ended
-                     else " without its end-of-run mark: waiting for it to come back")
-
-    @property
-    def finished(self) -> bool:
-        return self.ended and self.gone_at is not None
-
-    def gave_up(self) -> bool:
-        if self.ended or self.gone_at is None or time.monotonic() - self.gone_at < self.timeout_s:
-            return False
-        log.error("world: expected it back within %.0f s of leaving without its end-of-run mark; "
-                  "it did not come back", self.timeout_s)
-        return True
 
 
 @dataclass(frozen=True)

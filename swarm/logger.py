@@ -27,7 +27,7 @@ from swarm.faults import sense_lost
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import End, Estimate, Sense, Truth
-from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
+from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
 from swarm.recording import SwarmView, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
@@ -46,7 +46,7 @@ class LoggerOptions:
     recording_id: str | None = None
     rrd_name: str = "recording.rrd"
     stats_file: str | None = None
-    world_timeout_s: float = 600.0  # a world that left without its end mark crashed: wait this long for it
+    world_timeout_s: float = WORLD_RETURN_S  # a world that left without its end mark crashed: wait this long
     append: bool = False  # a restarted logger: add to the run folder's files
     viewer_url: str | None = None  # stream the recording live to this rerun viewer too
     # after the end mark and every live agent's last estimate: this long without a message
@@ -132,7 +132,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     recorder = Recorder(sc, out, rec, append=opts.append)
     handlers = {"truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
                 "end": recorder.on_end}
-    world_gone_at: float | None = None
+    world = WorldWatch(opts.world_timeout_s)
     last_msg = time.monotonic()
     try:
         with open_session(ep) as session:
@@ -153,7 +153,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                     if role in ("agent", "world"):
                         rec.log("events", rr.TextLog(f"{role} {ident} {'joined' if up else 'left'}"))
                     if role == "world":
-                        world_gone_at = None if up else time.monotonic()
+                        world.on_alive(up)
                 got = inbox.take_ready(PULL_BATCH)
                 for channel, msg in got:
                     handlers[channel](msg)  # type: ignore[operator]
@@ -167,10 +167,9 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                     log.info("end of run (%d ticks) and everything before it written",
                              recorder.end.ticks_completed)
                     break
-                if (recorder.end is None and world_gone_at is not None
-                        and time.monotonic() - world_gone_at > opts.world_timeout_s and quiet > opts.quiet_s):
-                    log.warning("world left without its end-of-run mark and did not come back within %.0f s; "
-                                "stopping at tick %d", opts.world_timeout_s, recorder.last_tick)
+                world.ended = recorder.end is not None
+                if quiet > opts.quiet_s and world.gave_up():
+                    log.warning("stopping at tick %d", recorder.last_tick)
                     break
             if inbox.rejected_total:
                 rec.log("events", rr.TextLog(f"rejected messages: {dict(inbox.rejected)}",

@@ -87,3 +87,37 @@ class Liveliness:
 
     def close(self) -> None:
         self._sub.undeclare()
+
+
+WORLD_RETURN_S = 600.0  # how long the agents and the logger wait for a world that crashed
+_log = logging.getLogger("swarm")
+
+
+class WorldWatch:
+    """For the agents and the logger: the run ends when the world has sent its end-of-run mark
+    (``ended``, set by the caller) and left. A world that leaves without the mark crashed: keep
+    running and wait for it to come back, up to ``timeout_s``."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self.ended = False
+        self.gone_at: float | None = None
+
+    def on_alive(self, up: bool) -> None:
+        if up and self.gone_at is not None:
+            _log.info("world back after %.1f s", time.monotonic() - self.gone_at)
+        self.gone_at = None if up else time.monotonic()
+        if not up:
+            _log.info("world left%s", ": finishing what is queued, then stopping" if self.ended
+                     else " without its end-of-run mark: waiting for it to come back")
+
+    @property
+    def finished(self) -> bool:
+        return self.ended and self.gone_at is not None
+
+    def gave_up(self) -> bool:
+        if self.ended or self.gone_at is None or time.monotonic() - self.gone_at < self.timeout_s:
+            return False
+        _log.error("world: expected it back within %.0f s of leaving without its end-of-run mark; "
+                  "it did not come back", self.timeout_s)
+        return True
