@@ -288,8 +288,9 @@ def _wait_logger(logger: Child, stopping: threading.Event, limit_s: float) -> Pr
 
 
 def _supervise(kids: list[Child], world: Child, policy: Restart) -> ProcessFailure | None:
-    """Restart an agent that crashed while the world runs (``policy``); otherwise a child that
-    died before the world ended, named with its log's tail (None: all well)."""
+    """Restart a child that crashed (``policy``: agents and the logger while the world runs, the
+    world unless it finished or a signal stopped it); otherwise a child that died before the world
+    ended, named with its log's tail (None: all well, or the world ended)."""
     for k in kids:
         if k.proc is None or k.proc.poll() is None or k is world:
             continue
@@ -306,6 +307,9 @@ def _supervise(kids: list[Child], world: Child, policy: Restart) -> ProcessFailu
                 world.proc.wait(timeout=2.0)
             except subprocess.TimeoutExpired:
                 return ProcessFailure(k.name, "exited before the run ended", k.tail())
+    assert world.proc is not None
+    if world.proc.poll() not in (None, 0, WORLD_STOPPED) and _may_restart(world, world, policy):
+        world.restart()  # it resumes from its journal; agents and logger wait for it
     return None
 
 
@@ -376,9 +380,6 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                 if math.isnan(startup_s) and want <= alive.alive("agent"):
                     startup_s = time.monotonic() - t_start
                 failure = _supervise(kids, world, sc.restart)
-                if world.proc.poll() not in (None, 0, WORLD_STOPPED) and _may_restart(world, world, sc.restart):
-                    world.restart()  # it resumes from its journal; agents and logger wait for it
-                    continue
                 if failure or world.proc.poll() is not None:
                     break
                 for sub, handle in subs:

@@ -12,6 +12,8 @@ frame to their own part file, merged into ``recording.rrd`` at the end of a run.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -62,7 +64,7 @@ WALL_COLOR = (120, 120, 140)
 
 def log_static_world(rec: rr.RecordingStream, arena: tuple[tuple[float, float], tuple[float, float]],
                      aps: dict[str, tuple[float, float]],
-                     walls: list[tuple[tuple[float, float], tuple[float, float], float]] = ()) -> None:  # type: ignore[assignment]
+                     walls: Sequence[tuple[tuple[float, float], tuple[float, float], float]] = ()) -> None:
     (x0, x1), (y0, y1) = arena
     rec.log("world/arena", rr.LineStrips2D([[(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]],
                                            colors=[(200, 200, 200)]), static=True)

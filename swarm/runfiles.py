@@ -98,6 +98,12 @@ def canonicalize_run(out: Path) -> None:
             canonicalize(out / name)
 
 
+def _last_byte(path: Path) -> bytes:
+    with path.open("rb") as f:
+        f.seek(-1, 2)
+        return f.read(1)
+
+
 class CsvSet:
     """The run's CSV files, opened once, flushed on every tick boundary."""
 
@@ -116,7 +122,7 @@ class CsvSet:
         for name, header in self.HEADERS.items():
             path = out / name
             had = append and path.exists() and path.stat().st_size > 0
-            if had and not path.read_bytes().endswith(b"\n"):
+            if had and _last_byte(path) != b"\n":
                 with path.open("a", encoding="utf-8") as torn:
                     torn.write("\n")  # a row cut short by a kill stays alone on its line
             f = path.open("a" if had else "w", newline="", encoding="utf-8")
