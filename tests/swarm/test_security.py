@@ -233,9 +233,10 @@ def test_only_the_monitor_reads_the_status_of_the_run(secure_router: tuple[str, 
         r1_token = r1.liveliness().declare_token(KEYS.alive("agent", "r1"))
         try:
             nodes = []
-            for _ in range(int(WAIT_S / 0.2)):  # the queryable takes a moment to reach the router
+            # The queryable and the token reach the router separately: wait for both.
+            for _ in range(int(WAIT_S / 0.2)):
                 nodes = [n for n in collect(monitor, KEYS.ns, timeout=0.2) if n.tick == 42]
-                if nodes:
+                if nodes and all(n.alive for n in nodes):
                     break
             assert [(n.role, n.ident, n.alive) for n in nodes] == [("agent", "r1", True)]
             assert query_all(r0, KEYS.all_status, timeout=1.0) == []  # an agent may not ask

@@ -38,7 +38,7 @@ def test_status_lists_every_live_process_with_host_and_tick(tmp_path: Path) -> N
                 res = _status("--connect", (out / "endpoint").read_text().strip(), PAPER, "--json")
                 nodes = json.loads(res.stdout) if res.returncode == 0 else []
                 if {(n["role"], n["ident"]) for n in nodes} == EXPECTED and all(
-                        isinstance(n["tick"], int) and n["tick"] > 0 for n in nodes):
+                        n["alive"] and isinstance(n["tick"], int) and n["tick"] > 0 for n in nodes):
                     break
             time.sleep(0.5)
         assert {(n["role"], n["ident"]) for n in nodes} == EXPECTED
