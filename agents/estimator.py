@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.ap_posterior import BASE_PRIOR, ApPosterior, DenseNoise, Gaussian2, PriorBox, ap_posterior, log_distance
-from agents.gp import GaussianProcess, Hyper, fit_hyperparameters, fit_model
+from agents.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, fit_model
 from agents.hgp import SourceEstimate, hgp_search
 from agents.kernels import KernelName, kernel
 from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
@@ -48,13 +48,15 @@ class BayesFit:
 
 def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prior: Gaussian2,
               box: PriorBox, grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
-              max_fit_samples: int | None, refit_hyper: bool = True) -> BayesFit:
+              max_fit_samples: int | None, refit_hyper: bool = True,
+              hyper_prior: HyperPrior | None = None) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
     log-distance shape fits nothing and the GP would learn to absorb the path loss).
     ``w`` are the samples' weights (:class:`agents.samples.SampleSet`: a merged sample's noise
-    variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior).
+    variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior); ``hyper_prior``
+    the residual's hyperprior (MAP instead of maximum likelihood).
     Pure: safe in a worker thread."""
     hyper = start
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
@@ -64,7 +66,7 @@ def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prio
         H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c_hat)[None, :], X)[0]])
         hyper = fit_hyperparameters(kind, X, y - H @ prior.mean, hyper, rng, 0, max_fit_samples,
                                     (H, prior.cov), 1.0 / w, bounds=BAYES_BOUNDS, starts=BAYES_STARTS,
-                                    screen=True)
+                                    screen=True, hyper_prior=hyper_prior)
         c_hat = None
     return BayesFit(hyper, _posterior(kind, X, y, w, hyper, prior, box, grid, levels))
 
@@ -92,6 +94,7 @@ class EstimatorConfig:
     # bayes: the AP posterior is updated every ``posterior_every`` samples (applied
     # ``posterior_every - 1`` later), the kernel hyperparameters every ``retrain_every``
     posterior_every: int = 5
+    hyper_prior: HyperPrior | None = None  # bayes: hyperprior of the residual kernel
 
     @staticmethod
     def from_scenario(agent: object, arena: object | None = None) -> EstimatorConfig:
@@ -99,7 +102,19 @@ class EstimatorConfig:
         half = (arena.width, arena.height) if arena is not None else EstimatorConfig.box_half  # type: ignore[attr-defined]
         return EstimatorConfig(gp.kernel, gp.mean, gp.max_samples, gp.retrain_every,
                                agent.warmup_samples, tuple(hgp.resolutions), hgp.grid,  # type: ignore[attr-defined]
-                               apply_lag=max(1, gp.retrain_every - 1), box_half=half)
+                               apply_lag=max(1, gp.retrain_every - 1), box_half=half,
+                               hyper_prior=_hyper_prior(gp.hyperprior))
+
+
+def _hyper_prior(cfg: object | None) -> HyperPrior | None:
+    """The scenario's ``agent.gp.hyperprior`` as the fit's :class:`HyperPrior`."""
+    if cfg is None:
+        return None
+
+    def ln(v: object | None) -> LogNormal | None:
+        return LogNormal(v.median, v.log_std) if v is not None else None  # type: ignore[attr-defined]
+
+    return HyperPrior(ln(cfg.length), ln(cfg.signal_std))  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -234,7 +249,8 @@ class RobotEstimator:
                 fit = BayesFit(hyper[ap], post)
             else:
                 fit = fit_bayes(self.cfg.kernel, ss.X, ss.y, ss.w, gp.hyper, prior, box, self.cfg.grid,
-                                len(self.cfg.resolutions), None, self._rng(ap, n), self.cfg.max_fit_samples)
+                                len(self.cfg.resolutions), None, self._rng(ap, n), self.cfg.max_fit_samples,
+                                hyper_prior=self.cfg.hyper_prior)
             self.bayes[ap] = fit
             self._hyper_n[ap] = n
             self.refits += 1
@@ -260,7 +276,8 @@ class RobotEstimator:
                                prev.hyper if prev else gp.hyper,
                                self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
-                               self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n))
+                               self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n),
+                               self.cfg.hyper_prior)
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 

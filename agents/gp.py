@@ -14,6 +14,7 @@ choice is deterministic. Additions and evictions update the Cholesky factor in O
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +53,45 @@ class Hyper:
     def from_log(theta: Array) -> Hyper:
         s, ell, n = np.exp(theta)
         return Hyper(float(s), float(ell), float(n))
+
+
+@dataclass(frozen=True)
+class LogNormal:
+    """``log v ~ N(log median, log_std^2)``."""
+
+    median: float
+    log_std: float
+
+    def log_density(self, log_v: float) -> tuple[float, float]:
+        """Log density (up to a constant) and its derivative w.r.t. ``log v``."""
+        z = (log_v - np.log(self.median)) / self.log_std
+        return -0.5 * z * z, -z / self.log_std
+
+
+@dataclass(frozen=True)
+class HyperPrior:
+    """Log-normal hyperpriors of the residual's length scale and signal std (dB); None: flat.
+
+    A short path cannot identify a long correlation: for a Matern 1/2 field only
+    ``signal_var / length`` is learnt from a patch smaller than the length (fixed-domain
+    asymptotics), and a field whose slow part the AP's position absorbs looks like no field at
+    all. What the field does beyond the patch must come from prior knowledge, such as indoor
+    shadowing's few dB over 1-5 m (Gudmundson 1991)."""
+
+    length: LogNormal | None = None
+    signal_std: LogNormal | None = None
+
+    def log_density(self, theta: Array) -> tuple[float, Array]:
+        """Log density (up to a constant) and its gradient w.r.t. ``theta = log(s2, l, n2)``."""
+        lp, g = 0.0, np.zeros(3)
+        if self.signal_std is not None:
+            # log s2 = 2 log s: a log-normal std is a log-normal variance, median^2, 2 log_std
+            var = LogNormal(self.signal_std.median**2, 2.0 * self.signal_std.log_std)
+            lp, g[0] = var.log_density(theta[0])
+        if self.length is not None:
+            lp_l, g[1] = self.length.log_density(theta[1])
+            lp += lp_l
+        return lp, g
 
 
 def log_marginal_likelihood(
@@ -99,7 +139,7 @@ def fit_hyperparameters(
     restarts: int = 1, max_fit_samples: int | None = None, basis: tuple[Array, Array] | None = None,
     noise_scale: Array | None = None,
     bounds: tuple[tuple[float, float], ...] = BOUNDS, starts: tuple[Hyper, ...] = (),
-    screen: bool = False,
+    screen: bool = False, hyper_prior: HyperPrior | None = None,
 ) -> Hyper:
     """Maximize the LML with L-BFGS-B in log space from ``start`` plus random restarts.
 
@@ -109,7 +149,7 @@ def fit_hyperparameters(
     ``B``: ``r`` must then be the residual of their prior mean; ``noise_scale`` as in
     :func:`log_marginal_likelihood`. ``starts`` are further fixed
     starting points; ``screen`` optimizes only from the start with the best LML (one L-BFGS run
-    instead of one per start).
+    instead of one per start). ``hyper_prior`` makes it the MAP estimate under that hyperprior.
     """
     if len(X) < 2:
         raise EstimationError(f"hyperparameter fit: expected >= 2 samples, got {len(X)}")
@@ -133,6 +173,9 @@ def fit_hyperparameters(
 
     def objective(theta: Array) -> tuple[float, Array]:
         lml, g = log_marginal_likelihood(kind, r2, r, theta, extra=extra, noise_scale=noise_scale)
+        if hyper_prior is not None:
+            lp, lg = hyper_prior.log_density(theta)
+            lml, g = lml + lp, g + lg
         return -lml, -g
 
     if screen and len(thetas) > 1:
@@ -187,8 +230,8 @@ class GaussianProcess:
 
     def __init__(self, kernel_name: KernelName = "rbf", mean: MeanName = "path_loss",
                  max_samples: int = 300, hyper: Hyper | None = None) -> None:
-        if kernel_name not in ("rbf", "matern52"):
-            raise EstimationError(f"kernel: expected rbf or matern52, got {kernel_name!r}")
+        if kernel_name not in get_args(KernelName):
+            raise EstimationError(f"kernel: expected one of {get_args(KernelName)}, got {kernel_name!r}")
         self.kernel_name: KernelName = kernel_name
         self.mean_kind: MeanName = mean
         self.max_samples = max_samples

@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-KernelName = Literal["rbf", "matern52"]
+KernelName = Literal["rbf", "matern12", "matern52"]
 Array = NDArray[np.float64]
 SQRT5 = np.sqrt(5.0)
 
@@ -29,6 +29,8 @@ def kernel_from_sqdist(name: KernelName, r2: Array, signal_var: float, length: f
     """Covariance from squared distances."""
     if name == "rbf":
         return signal_var * np.exp(-0.5 * r2 / length**2)
+    if name == "matern12":
+        return signal_var * np.exp(-np.sqrt(np.maximum(r2, 0.0)) / length)
     s = SQRT5 * np.sqrt(np.maximum(r2, 0.0)) / length
     return signal_var * (1.0 + s + s * s / 3.0) * np.exp(-s)
 
@@ -49,6 +51,8 @@ def kernel_and_grads(
     K = kernel_from_sqdist(name, r2, signal_var, length)
     if name == "rbf":
         dl = K * (r2 / length**2)
+    elif name == "matern12":
+        dl = K * (np.sqrt(np.maximum(r2, 0.0)) / length)
     else:
         s = SQRT5 * np.sqrt(np.maximum(r2, 0.0)) / length
         dl = signal_var * s * s * (1.0 + s) / 3.0 * np.exp(-s)
@@ -69,6 +73,10 @@ def kernel_grad_x(name: KernelName, P: Array, X: Array, signal_var: float, lengt
         K = signal_var * np.exp(-0.5 * r2 / length**2)
         return -(K / length**2)[..., None] * diff
     r = np.sqrt(np.maximum(r2, 0.0))
+    if name == "matern12":
+        # dk/dr = -k / l; dr/dp = diff / r (0 at r = 0, where the kernel has a kink)
+        coef = -signal_var * np.exp(-r / length) / (length * np.where(r > 0, r, 1.0))
+        return coef[..., None] * diff
     s = SQRT5 * r / length
     # dk/dr = -s2 * (5 r / (3 l^2)) (1 + s) exp(-s); d r/d p = diff / r
     coef = -signal_var * (5.0 / (3.0 * length**2)) * (1.0 + s) * np.exp(-s)

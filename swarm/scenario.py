@@ -112,11 +112,26 @@ class Sensors(_Frozen):
     odometry_drift_std: NonNegFloat = 0.0
 
 
+class LogNormalConfig(_Frozen):
+    """A log-normal prior: ``log v ~ N(log median, log_std^2)``."""
+
+    median: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+    log_std: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class HyperPriorConfig(_Frozen):
+    """Hyperpriors of the bayes mean's residual kernel: length scale (m), signal std (dB)."""
+
+    length: LogNormalConfig | None = None
+    signal_std: LogNormalConfig | None = None
+
+
 class GPConfig(_Frozen):
-    kernel: Literal["rbf", "matern52"] = "rbf"
+    kernel: Literal["rbf", "matern12", "matern52"] = "rbf"
     mean: Literal["bayes", "path_loss", "constant"] = "bayes"
     max_samples: Annotated[int, Field(ge=5, le=5000)] = 300
     retrain_every: Annotated[int, Field(ge=1)] = 10
+    hyperprior: HyperPriorConfig | None = None
 
 
 DEFAULT_RESOLUTIONS = (0.1, 0.05, 0.025, 0.0125)  # m per HGP level (the paper's)

@@ -64,7 +64,8 @@ def run_trial(scenario: Path, out: Path, sets: list[str]) -> dict[str, Any]:
 # variant's run folder (random-walk paths do not depend on the estimates: same samples for all)
 ACCURACY_VARIANTS = {
     "ours (bayes)": ["agent.gp.mean=bayes"],
-    "paper (constant)": ["agent.gp.mean=constant"],
+    # the paper's method is its RBF kernel (Eq. 1) too, whatever the scenario's agents use
+    "paper (constant)": ["agent.gp.mean=constant", "agent.gp.kernel=rbf"],
     "path_loss": ["agent.gp.mean=path_loss"],
     # behaviours, with our estimator (``ours`` is the scenario's own behaviour: random walk in most)
     "random_walk": ["agent.gp.mean=bayes", "agent.behavior=random_walk"],

@@ -8,12 +8,13 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
 
-from agents.gp import GaussianProcess, Hyper, log_marginal_likelihood
+from agents.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, log_marginal_likelihood
 from agents.kernels import sqdist
 from agents.mean import MeanFunction
 from swarm.errors import EstimationError
 
-KERNELS = ["rbf", "matern52"]
+KERNELS = ["rbf", "matern12", "matern52"]
+MATERN_NU = {"matern12": 0.5, "matern52": 2.5}
 
 
 def _data(n: int = 60, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -24,7 +25,7 @@ def _data(n: int = 60, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _sk_kernel(kind: str, h: Hyper):
-    base = RBF(h.length) if kind == "rbf" else Matern(h.length, nu=2.5)
+    base = RBF(h.length) if kind == "rbf" else Matern(h.length, nu=MATERN_NU[kind])
     return ConstantKernel(h.signal_var, "fixed") * base
 
 
@@ -63,7 +64,7 @@ def test_optimizer_no_worse_than_sklearn(kind: str) -> None:
     gp = GaussianProcess(kind, "constant", 500)
     gp.fit(X, y, rng=np.random.default_rng(0), restarts=2)
     c = gp.mean_fn.params[0]
-    base = RBF(0.5, (0.03, 20.0)) if kind == "rbf" else Matern(0.5, (0.03, 20.0), nu=2.5)
+    base = RBF(0.5, (0.03, 20.0)) if kind == "rbf" else Matern(0.5, (0.03, 20.0), nu=MATERN_NU[kind])
     k = ConstantKernel(1.0, (1e-2, 1e4)) * base + WhiteKernel(1.0, (1e-2, 1e3))
     sk = GaussianProcessRegressor(k, n_restarts_optimizer=3, random_state=0).fit(X, y - c)
     assert gp.log_marginal_likelihood() >= sk.log_marginal_likelihood_value_ - 1e-3
@@ -142,3 +143,24 @@ def test_checkpoint_round_trip() -> None:
     P = np.random.default_rng(9).uniform(-1, 1, (10, 2))
     np.testing.assert_allclose(clone.mean_at(P), gp.mean_at(P), atol=1e-10)
     assert isinstance(clone.mean_fn, MeanFunction)
+
+
+def test_hyper_prior_gradient_matches_finite_differences() -> None:
+    prior = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0, 0.5))
+    theta = np.log([4.0, 0.3, 0.8])
+    _, g = prior.log_density(theta)
+    eps = 1e-6
+    fd = [(prior.log_density(theta + eps * e)[0] - prior.log_density(theta - eps * e)[0]) / (2 * eps)
+          for e in np.eye(3)]
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
+
+
+def test_tight_hyper_priors_pull_the_fit_to_their_medians() -> None:
+    X, y = _data(60, seed=4)
+    r = y - y.mean()
+    free = fit_hyperparameters("matern12", X, r, Hyper(), np.random.default_rng(0))
+    tight = fit_hyperparameters("matern12", X, r, Hyper(), np.random.default_rng(0),
+                                hyper_prior=HyperPrior(LogNormal(3.0, 0.01), LogNormal(4.0, 0.01)))
+    assert abs(np.log(tight.length / 3.0)) < 0.05 < abs(np.log(free.length / 3.0))
+    # a prior on the std (dB) is one on the variance (dB^2): median 4 dB, variance 16 dB^2
+    assert abs(np.log(tight.signal_var / 16.0)) < 0.05 < abs(np.log(free.signal_var / 16.0))

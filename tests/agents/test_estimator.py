@@ -1,0 +1,53 @@
+"""The Bayesian fit on correlated shadowing: the hyperprior is what makes its ellipse honest; the
+scenario's ``agent.gp`` reaches the fit."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.ap_posterior import BASE_PRIOR, PriorBox, log_distance
+from agents.estimator import EstimatorConfig, fit_bayes
+from agents.gp import Hyper, HyperPrior, LogNormal
+from agents.kernels import KernelName, kernel
+from swarm.evaluation import CHI2_95_2D
+from swarm.scenario import load_scenario
+from tests.conftest import SCENARIOS
+
+D0, ETA = -20.0, 3.0
+SHADOW_STD, SHADOW_LENGTH, MULTIPATH_STD = 2.0, 1.0, 2.0  # dB, m, dB: the realistic scenario's
+BUILDING = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0, 0.5))
+TRIALS, SAMPLES, STEP_STD = 24, 50, 0.04  # a random walk of about 0.3 m: far shorter than the field
+
+
+def _coverage(kind: KernelName, prior: HyperPrior | None) -> float:
+    """Share of trials whose 95 % ellipse holds the AP, on an exponentially correlated field."""
+    rng = np.random.default_rng(3)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    hits = []
+    for k in range(TRIALS):
+        c = rng.uniform([-2.0, -1.5], [2.0, 1.5])
+        X = np.cumsum(rng.normal(0.0, STEP_STD, (SAMPLES, 2)), axis=0)
+        field = kernel("matern12", X, X, SHADOW_STD**2, SHADOW_LENGTH) + 1e-9 * np.eye(SAMPLES)
+        y = (D0 + ETA * log_distance(c[None], X)[0] + np.linalg.cholesky(field) @ rng.normal(size=SAMPLES)
+             + rng.normal(0.0, MULTIPATH_STD, SAMPLES))
+        fit = fit_bayes(kind, X, y, np.ones(SAMPLES), Hyper(), BASE_PRIOR, box, 30, 4, None,
+                        np.random.default_rng(k), 120, hyper_prior=prior)
+        e = fit.posterior.mean - c
+        hits.append(e @ np.linalg.solve(fit.posterior.cov, e) <= CHI2_95_2D)
+    return float(np.mean(hits))
+
+
+def test_hyperprior_makes_the_ellipse_honest_on_correlated_shadowing() -> None:
+    """Maximum likelihood at the posterior's mode lets the AP position absorb the field's slow part
+    and reports no field: overconfident. The building hyperprior restores the coverage."""
+    ml, building = _coverage("rbf", None), _coverage("matern12", BUILDING)
+    assert 0.88 <= building <= 1.0
+    assert ml < building - 0.05
+
+
+def test_scenario_gp_section_reaches_the_fit() -> None:
+    sc = load_scenario(SCENARIOS / "multiroom.yaml")
+    cfg = EstimatorConfig.from_scenario(sc.agent, sc.arena)
+    assert cfg.kernel == "matern12" and cfg.hyper_prior == BUILDING
+    paper = EstimatorConfig.from_scenario(load_scenario(SCENARIOS / "paper_3robots.yaml").agent)
+    assert paper.kernel == "rbf" and paper.hyper_prior is None
