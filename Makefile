@@ -30,6 +30,7 @@ bench-all: $(STAMP)
 	$(BIN)/swarm bench accuracy --trials 10 --scenarios paper_3robots --variants ours,source_seek,explore
 	$(BIN)/swarm bench accuracy --trials 10 --scenarios paper_3robots --ticks 1800 --variants ours,explore
 	$(BIN)/swarm bench accuracy --trials 6 --scenarios multiroom --variants ours,paper,explore
+	$(BIN)/swarm bench accuracy --trials 10 --scenarios realistic --variants ours,paper
 	$(BIN)/swarm bench relative --trials 5 --variants ours,paper
 	$(BIN)/swarm bench ap --trials 10
 	$(BIN)/swarm bench rendezvous --trials 5
