@@ -20,6 +20,7 @@ from threadpoolctl import threadpool_limits
 
 from agents.checkpoint import Journal, load
 from agents.core import AgentCore
+from swarm.history import History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import Sense, encode
@@ -71,8 +72,9 @@ class AgentLoop:
     """The process's state between zenoh and the core: what to publish, what is pending."""
 
     def __init__(self, core: AgentCore, pubs: dict[str, object], opts: AgentOptions,
-                 viz: AgentViz | None) -> None:
+                 viz: AgentViz | None, estimates: History | None = None) -> None:
         self.core = core
+        self.estimates = estimates  # what a restarted logger may ask for again
         self.pubs = pubs
         self.opts = opts
         self.viz = viz
@@ -91,6 +93,8 @@ class AgentLoop:
         payload = encode(msg)  # type: ignore[arg-type]
         # gossip carries this session's id: receivers notice two sessions speaking for one robot
         self.pubs[name].put(payload, attachment=self.source if name == "gossip" else None)  # type: ignore[attr-defined]
+        if name == "estimate" and self.estimates is not None:
+            self.estimates.add(self.core.robot, msg.tick, payload)  # type: ignore[attr-defined]
         self.cpu.mark("publish")
         self.stats["sent"] += 1
         return len(payload)
@@ -178,7 +182,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         pubs = {"gossip": declare_pub(session, keys.gossip(robot)),
                 "estimate": declare_pub(session, keys.estimate(robot)),
                 "cmd": declare_pub(session, keys.cmd(robot))}
-        loop = AgentLoop(core, pubs, opts, viz)
+        estimates = estimate_history(keys, robot, sc.restart.history_ticks)
+        loop = AgentLoop(core, pubs, opts, viz, estimates)
         loop.source = str(session.info.zid()).encode()
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
@@ -192,6 +197,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         # alive only now: a lockstep world waits for live agents, and this one is ready
         token = session.liveliness().declare_token(keys.alive("agent", robot))
         status = serve(session, keys, "agent", robot, lambda: core.tick)
+        est_queryable = session.declare_queryable(keys.estimate_history(robot), estimates.on_query)
         log.info("agent %s up (%s, %s mean, %s kernel)", robot, sc.agent.behavior,
                  sc.agent.gp.mean, sc.agent.gp.kernel)
         world = WorldWatch(opts.world_timeout_s)
@@ -227,13 +233,14 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                               "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
                               "resumed_samples": resumed, "recovered_samples": core.recovered,
-                              "gossip_dropped": core.gossip_dropped,
+                              "gossip_dropped": core.gossip_dropped, "estimate_queries": estimates.answered,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
                               "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
         write_stats(opts.stats_file, stats)
         log.info("agent %s done: %s", robot, stats)
         token.undeclare()
         status.undeclare()
+        est_queryable.undeclare()
         for s in subs:
             s.undeclare()
         alive.close()

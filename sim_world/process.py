@@ -23,13 +23,14 @@ from sim_world.core import WorldParams, WorldState, initial_state, step
 from sim_world.journal import StateJournal, load_states
 from sim_world.wire import CommandBook, sense_messages, truth_message
 from swarm.faults import delivered_senses
+from swarm.history import TRUTH, History, sense_history, truth_history
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
 from swarm.messages import End, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.status import serve
-from swarm.transport import Endpoints, SenseHistory, declare_pub, declare_pulled, open_session
+from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session
 
 log = logging.getLogger("world")
 CMD_BATCH = 10_000
@@ -96,12 +97,15 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         end_pub = declare_pub(session, keys.end)
         sub = declare_pulled(session, keys.all_cmds)  # pulled when the world looks: no thread per cmd
         inbox.pull("cmd", sub)
-        # a restarted agent fetches the senses it missed while it was down
-        history = SenseHistory(keys, sc.restart.history_ticks)
-        refill(history, resumed[:-1], p, sc)
+        # a restarted agent fetches the senses it missed while it was down, a restarted logger
+        # the senses and the truth
+        history = sense_history(keys, sc.restart.history_ticks)
+        truths = truth_history(keys, sc.restart.history_ticks)
+        refill(history, truths, resumed[:-1], p, sc)
         if resumed:
             log.info("resumed from %s at tick %d", opts.checkpoint, state.tick)
-        queryable = session.declare_queryable(keys.all_history, history.on_query)
+        queryables = [session.declare_queryable(keys.all_history, history.on_query),
+                      session.declare_queryable(keys.truth_history, truths.on_query)]
         alive = Liveliness(session, keys)
         token = session.liveliness().declare_token(keys.alive("world", "w0"))
         status = serve(session, keys, "world", "w0", lambda: stats["ticks_completed"])
@@ -129,7 +133,9 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             if journal is not None:
                 journal.write(state)  # before anything of this tick leaves
             book.reset(tick, keep_latest=not lockstep)
-            truth_pub.put(encode(truth_message(state, p)))
+            truth_pl = encode(truth_message(state, p))
+            truths.add(TRUTH, tick, truth_pl)
+            truth_pub.put(truth_pl)
             senses = delivered_senses(sense_messages(state, p), sc, tick)
             stats["senses_dropped"] += len(p.robot_ids) - len(senses)
             payloads = {m.robot: encode(m) for m in senses}
@@ -181,12 +187,13 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         if opts.wait_logger:
             _wait_logger_drained(alive, stop, opts.logger_drain_s)
         stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected,
-                     duplicates=book.duplicates, history_queries=history.answered, **process_usage())
+                     duplicates=book.duplicates, history_queries=history.answered + truths.answered, **process_usage())
         log.info("done: %s", stats)
         write_stats(opts.stats_file, stats)
         token.undeclare()
         sub.undeclare()
-        queryable.undeclare()
+        for q in queryables:
+            q.undeclare()
         status.undeclare()
         alive.close()
     if journal is not None:
@@ -194,9 +201,10 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     return 0 if stats["ticks_completed"] == sc.ticks else 130
 
 
-def refill(history: SenseHistory, states: list[WorldState], p: WorldParams, sc: Scenario) -> None:
-    """A restarted world's sense history, recomputed from the journaled states (senses are pure
-    functions of the state, faults of the seed): a later agent restart still finds its samples."""
+def refill(history: History, truths: History, states: list[WorldState], p: WorldParams, sc: Scenario) -> None:
+    """A restarted world's sense and truth histories, recomputed from the journaled states (both
+    are pure functions of the state, faults of the seed): a later restart still finds them."""
     for st in states:
+        truths.add(TRUTH, st.tick, encode(truth_message(st, p)))
         for m in delivered_senses(sense_messages(st, p), sc, st.tick):
             history.add(m.robot, st.tick, encode(m))

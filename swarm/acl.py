@@ -8,8 +8,10 @@ Subjects are matched by the common name of the certificate a node presents over 
   its own ``sense``, every agent's ``gossip`` and the world's end mark, and nothing else (no
   ``NS/world/truth``); it may query only its own sense history (``NS/world/rX/history``), which
   only the world answers;
-* the logger hears ``NS/world/**`` and the agents' estimates; the monitor (``swarm run``'s progress
-  bar) hears the truth and the estimates; neither puts anything;
+* the logger hears ``NS/world/**`` and the agents' estimates; restarted, it queries what it missed
+  (the world's sense and truth histories, every agent's estimate history, each answered only by
+  its owner); the monitor (``swarm run``'s progress bar) hears the truth and the estimates;
+  neither puts anything;
 * everyone may follow the liveliness tokens of the run.
 
 A zenoh ACL applies only on the node that configures it: the router enforces this for the clients
@@ -32,8 +34,10 @@ def _rule(rid: str, messages: list[str], flows: list[str], keys: list[str]) -> d
     return {"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys}
 
 
-def _queries(name: str, asks: list[str], answers: list[str], keys: KeySpace) -> list[dict[str, Any]]:
-    """Queries the subject may send (``asks``, and get the replies) or answer (``answers``)."""
+def _queries(name: str, asks: list[str], answers: list[str], keys: KeySpace,
+             wildcards: tuple[str, ...] = ()) -> list[dict[str, Any]]:
+    """Queries the subject may send (``asks``, and get the replies) or answer (``answers``);
+    ``wildcards`` are further query keys over many nodes that reach it (its replies stay its own)."""
     rules = []
     if asks:
         rules += [_rule(f"{name}-ask", ["query"], ["ingress"], asks),
@@ -42,7 +46,7 @@ def _queries(name: str, asks: list[str], answers: list[str], keys: KeySpace) -> 
         # the query may be a wildcard over every node's status (swarm status): a key the answer's
         # own does not include, so it is let through as such; the reply stays limited to ``answers``
         rules += [_rule(f"{name}-answer", ["declare_queryable", "reply"], ["ingress"], answers),
-                  _rule(f"{name}-answer-query", ["query"], ["egress"], [*answers, keys.all_status])]
+                  _rule(f"{name}-answer-query", ["query"], ["egress"], [*answers, keys.all_status, *wildcards])]
     return rules
 
 
@@ -79,18 +83,23 @@ def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
     world = common_name("world", NODE_IDS["world"])
     # (asks, answers): every node answers its own status queryable, the monitor (swarm status) asks
     queries: dict[str, tuple[list[str], list[str]]] = {
-        world: ([], [keys.all_history, keys.status("world", NODE_IDS["world"])]),
-        common_name("logger", NODE_IDS["logger"]): ([], [keys.status("logger", NODE_IDS["logger"])]),
+        world: ([], [keys.all_history, keys.truth_history, keys.status("world", NODE_IDS["world"])]),
+        common_name("logger", NODE_IDS["logger"]): (
+            [keys.all_history, keys.truth_history, keys.all_estimate_history],
+            [keys.status("logger", NODE_IDS["logger"])]),
         common_name("monitor", NODE_IDS["monitor"]): ([keys.all_status], []),
     }
     for rid in robots:
         nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip, keys.end],
                                             keys.alive("agent", rid))
         # a restarted agent fetches its missed senses
-        queries[common_name("agent", rid)] = ([keys.history(rid)], [keys.status("agent", rid)])
+        queries[common_name("agent", rid)] = ([keys.history(rid)], [keys.estimate_history(rid),
+                                                                    keys.status("agent", rid)])
     rules, subjects, policies = [], [], []
     for name, (puts, hears, token) in nodes.items():
-        mine = _node(name, puts, hears, token, keys) + _queries(name, *queries.get(name, ([], [])), keys)
+        # a restarted logger asks every agent at once for its estimates
+        wild = (keys.all_estimate_history,) if name.startswith(common_name("agent", "")) else ()
+        mine = _node(name, puts, hears, token, keys) + _queries(name, *queries.get(name, ([], [])), keys, wild)
         rules += mine
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})

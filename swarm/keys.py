@@ -38,6 +38,11 @@ class KeySpace:
         return f"{self.ns}/world/truth"
 
     @property
+    def truth_history(self) -> str:
+        """The world's queryable of its recent truth messages (``?since=<tick>``)."""
+        return f"{self.ns}/world/truth_history"
+
+    @property
     def end(self) -> str:
         """The world's end-of-run mark."""
         return f"{self.ns}/world/end"
@@ -50,6 +55,14 @@ class KeySpace:
 
     def estimate(self, robot: str) -> str:
         return f"{self.ns}/agent/{robot}/estimate"
+
+    def estimate_history(self, robot: str) -> str:
+        """An agent's queryable of its recent estimates (``?since=<tick>``)."""
+        return f"{self.ns}/agent/{robot}/estimates"
+
+    @property
+    def all_estimate_history(self) -> str:
+        return f"{self.ns}/agent/*/estimates"
 
     @property
     def all_cmds(self) -> str:

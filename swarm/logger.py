@@ -7,7 +7,10 @@ and senses) however far behind it is, then waits for every live agent's estimate
 tick. It also stops when the world leaves without a mark, or on SIGTERM; in every case it writes
 the CSV files in canonical order and closes the recording with its footer. A world that leaves
 without the mark crashed: the logger waits for it to come back. ``--append`` (a restarted logger)
-adds to the files a dead logger left, a torn last row included (canonical order drops it).
+adds to the files a dead logger left, a torn last row included (canonical order drops it), and
+first asks the world and the agents for everything they still hold (:mod:`swarm.history`): what
+was published while it was down, and what the dead logger had not yet written. Rows it already
+had come again as exact duplicates, which canonical order drops too.
 """
 
 from __future__ import annotations
@@ -16,15 +19,18 @@ import logging
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
 from threadpoolctl import threadpool_limits
 
+from swarm.errors import MessageError
 from swarm.faults import sense_lost
-from swarm.inbox import Inbox
+from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import End, Estimate, Sense, Truth
 from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
@@ -32,7 +38,7 @@ from swarm.recording import SwarmView, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 from swarm.status import serve
-from swarm.transport import Endpoints, declare_pulled, open_session
+from swarm.transport import Endpoints, declare_pulled, open_session, query_all
 
 log = logging.getLogger("logger")
 LOGGER_NICE = 10
@@ -119,6 +125,32 @@ class Recorder:
         self.csv.close()
 
 
+def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, Callable[[Any], None]]
+            ) -> dict[str, int]:
+    """A restarted logger records everything the histories still hold, validated as if it came
+    live (the reply's key names the robot, checked against the body); counts per channel."""
+    asks: list[tuple[str, str, Callable[[str], str]]] = [
+        (keys.truth_history, "truth", lambda k: keys.truth),
+        (keys.all_history, "sense", lambda k: keys.sense(keys.robot_of(k, "history"))),
+        (keys.all_estimate_history, "estimate", lambda k: keys.estimate(keys.robot_of(k, "estimates"))),
+    ]
+    counts = {}
+    for selector, channel, live_key in asks:
+        msgs = []
+        for key, payload in query_all(session, f"{selector}?since=0"):  # type: ignore[arg-type]
+            try:
+                raw = Raw(channel, live_key(key), payload)
+            except MessageError:
+                inbox.rejected["history key"] += 1
+                continue
+            if (m := inbox.validate(raw)) is not None:
+                msgs.append(m)
+        for m in sorted(msgs, key=lambda m: m.tick):  # type: ignore[attr-defined]
+            handlers[channel](m)
+        counts[channel] = len(msgs)
+    return counts
+
+
 def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
@@ -133,6 +165,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     handlers = {"truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
                 "end": recorder.on_end}
     world = WorldWatch(opts.world_timeout_s)
+    recovered: dict[str, int] = {}
     last_msg = time.monotonic()
     try:
         with open_session(ep) as session:
@@ -147,6 +180,9 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
             alive = Liveliness(session, keys)
             token = session.liveliness().declare_token(keys.alive("logger", "l0"))
             status = serve(session, keys, "logger", "l0", lambda: recorder.last_tick)
+            if opts.append:  # subscribed first: nothing falls between the histories and the live messages
+                recovered = recover(session, keys, inbox, handlers)
+                log.info("recovered %s messages from the histories", recovered)
             log.info("logger up, writing %s", out)
             while not stop.is_set():
                 for role, ident, up in alive.drain_events():
@@ -185,6 +221,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
         rec.disconnect()  # writes the footer: the file is complete
         write_stats(opts.stats_file, {"received": inbox.received, "rejected": inbox.rejected_total,
                                       "sent": 0, "last_tick": recorder.last_tick,
-                                      "complete": recorder.end is not None, **process_usage()})
+                                      "complete": recorder.end is not None, "recovered": recovered,
+                                      **process_usage()})
     log.info("logger done (last tick %d)", recorder.last_tick)
     return 0

@@ -8,19 +8,16 @@ on top of it.
 
 from __future__ import annotations
 
-import collections
 import json
 import logging
 import socket
-import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import zenoh
 
 from swarm.certs import NodeFiles
-from swarm.errors import InputError, MessageError
+from swarm.errors import InputError
 from swarm.scenario import Network
 
 log = logging.getLogger(__name__)
@@ -152,7 +149,7 @@ def declare_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
     )
 
 
-HISTORY_QUERY_S = 10.0  # how long an agent waits for the world's history replies
+HISTORY_QUERY_S = 10.0  # how long a restarted process waits for the history replies
 
 
 def query_all(session: zenoh.Session, selector: str, timeout: float = HISTORY_QUERY_S) -> list[tuple[str, bytes]]:
@@ -160,37 +157,3 @@ def query_all(session: zenoh.Session, selector: str, timeout: float = HISTORY_QU
     replies share one key (the default would keep only the last one per key)."""
     replies = session.get(selector, consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout)
     return [(str(r.ok.key_expr), r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
-
-
-class SenseHistory:
-    """The world's bounded window of each robot's published sense payloads, answering the
-    ``NS/world/<robot>/history?since=<tick>`` queryable of a restarted agent. Appended by the
-    world's loop, read by zenoh's callback thread: a lock between the two."""
-
-    def __init__(self, keys: Any, ticks: int) -> None:
-        self.keys = keys
-        self._lock = threading.Lock()
-        self._by_robot: dict[str, collections.deque[tuple[int, bytes]]] = {}
-        self._ticks = ticks
-        self.answered = 0
-
-    def add(self, robot: str, tick: int, payload: bytes) -> None:
-        with self._lock:
-            q = self._by_robot.setdefault(robot, collections.deque(maxlen=max(self._ticks, 1)))
-            if self._ticks > 0:
-                q.append((tick, payload))
-
-    def since(self, robot: str, tick: int) -> list[bytes]:
-        with self._lock:
-            return [p for t, p in self._by_robot.get(robot, ()) if t >= tick]
-
-    def on_query(self, query: zenoh.Query) -> None:
-        try:
-            robot = self.keys.robot_of(str(query.key_expr), "history")
-            since = int(query.parameters.get("since") or 0)
-        except (MessageError, ValueError) as exc:
-            query.reply_err(f"expected {self.keys.ns}/world/<robot>/history?since=<tick>: {exc}")
-            return
-        for payload in self.since(robot, since):
-            query.reply(self.keys.history(robot), payload, encoding=JSON)
-        self.answered += 1

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from swarm.history import sense_history
 from swarm.keys import KeySpace
-from swarm.transport import SenseHistory
 from tests.conftest import SCENARIOS
 
 PAPER = str(SCENARIOS / "paper_3robots.yaml")
@@ -69,7 +69,7 @@ def _wait_lines(path: Path, n: int, proc: subprocess.Popen[str], timeout: float 
 
 
 def test_history_window_is_bounded_and_answers_since() -> None:
-    h = SenseHistory(KeySpace("t"), ticks=5)
+    h = sense_history(KeySpace("t"), ticks=5)
     for t in range(12):
         h.add("r0", t, f"s{t}".encode())
     assert h.since("r0", 0) == [f"s{t}".encode() for t in range(7, 12)]
@@ -140,15 +140,47 @@ def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tm
     assert summary["restarts"] == 2 and summary["ticks_completed"] == ticks
     launcher = json.loads((out / "logs" / "launcher.stats.json").read_text())
     assert launcher["restarts_by_process"] == {"world": 1, "logger": 1}
-    # the world resumed bit for bit: every estimate recorded equals the clean run's; only what was
-    # published while the logger was down is missing
-    a, b = _estimates(clean), _estimates(out)
-    assert set(b) <= set(a) and all(a[k] == b[k] for k in b)
-    assert len(b) >= 0.97 * len(a)  # a lockstep world waits for the restarted logger
-    assert max(int(t) for t, _, _ in b) == ticks - 1
+    # the world resumed bit for bit, and the restarted logger fetched from the histories what the
+    # dead one had not written: every file equals the clean run's
+    assert _estimates(out) == _estimates(clean)
+    for name in ("truth.csv", "sense.csv", "ap_estimates.csv"):
+        assert (out / name).read_text() == (clean / name).read_text(), name
+    assert json.loads((out / "logs" / "logger.stats.json").read_text())["recovered"]["estimate"] > 0
     from rerun.chunk import RrdReader
 
     assert RrdReader(out / "recording.rrd").recordings()
+
+
+def _ticks_of(run: Path, name: str, who: str) -> dict[str, set[int]]:
+    out: dict[str, set[int]] = {}
+    with (run / name).open() as f:
+        for r in csv.DictReader(f):
+            out.setdefault(r[who], set()).add(int(r["tick"]))
+    return out
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
+def test_sigkilled_logger_in_real_time_recovers_what_was_published_while_it_was_down(tmp_path: Path) -> None:
+    out = tmp_path / "logger"
+    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}") as proc:
+        _wait_lines(out / "checkpoints" / "world.jsonl", KILL_AFTER_LINES, proc)
+        _kill(proc, "logger")
+        stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr + stdout
+    assert json.loads((out / "summary.json").read_text())["restarts"] == 1
+    # the world's and the agents' histories filled the gap: every tick's truth and senses
+    assert _ticks_of(out, "truth.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
+    assert _ticks_of(out, "sense.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
+    # and every estimate an agent published: a real-time agent skips only the ticks it counts
+    ap = _ticks_of(out, "ap_estimates.csv", "robot")
+    for rid in ("r0", "r1", "r2"):
+        stats = json.loads((out / "logs" / f"agent-{rid}.stats.json").read_text())
+        first = min(ap[rid])
+        missing = set(range(first, TICKS)) - ap[rid]
+        assert len(missing) <= stats["skipped_ticks"], (rid, sorted(missing))
+    recovered = json.loads((out / "logs" / "logger.stats.json").read_text())["recovered"]
+    assert recovered["truth"] > 0 and recovered["sense"] > 0 and recovered["estimate"] > 0
 
 
 @pytest.mark.integration

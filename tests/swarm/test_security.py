@@ -15,9 +15,10 @@ import pytest
 import zenoh
 
 from swarm.certs import common_name, issue, issue_run, node_files
+from swarm.history import TRUTH, estimate_history, sense_history, truth_history
 from swarm.keys import KeySpace
 from swarm.status import collect, serve
-from swarm.transport import Endpoints, SenseHistory, free_tcp_locator, make_config, query_all
+from swarm.transport import Endpoints, free_tcp_locator, make_config, query_all
 from tests.conftest import SCENARIOS
 
 PAPER = SCENARIOS / "paper_3robots.yaml"
@@ -208,7 +209,7 @@ def test_agent_r1_declares_only_its_own_liveliness_token(secure_router: tuple[st
 def test_agent_r1_may_fetch_only_its_own_sense_history(secure_router: tuple[str, Path]) -> None:
     entry, folder = secure_router
     with _as(entry, folder, "world", "w0") as world, _as(entry, folder, "agent", "r1") as r1:
-        history = SenseHistory(KEYS, ticks=10)
+        history = sense_history(KEYS, ticks=10)
         for rid in ("r0", "r1"):
             history.add(rid, 0, f"{rid}-sense".encode())
         q = world.declare_queryable(KEYS.all_history, history.on_query)
@@ -223,6 +224,30 @@ def test_agent_r1_may_fetch_only_its_own_sense_history(secure_router: tuple[str,
             assert query_all(r1, KEYS.all_history, timeout=1.0) == []
         finally:
             q.undeclare()
+
+
+def test_only_the_logger_fetches_the_truth_and_every_agents_estimates(secure_router: tuple[str, Path]) -> None:
+    entry, folder = secure_router
+    with _as(entry, folder, "world", "w0") as world, _as(entry, folder, "agent", "r1") as r1, \
+            _as(entry, folder, "agent", "r0") as r0, _as(entry, folder, "logger", "l0") as logger:
+        truths, estimates = truth_history(KEYS, ticks=10), estimate_history(KEYS, "r1", ticks=10)
+        truths.add(TRUTH, 0, b"truth-0")
+        estimates.add("r1", 0, b"r1-estimate-0")
+        qs = [world.declare_queryable(KEYS.truth_history, truths.on_query),
+              r1.declare_queryable(KEYS.estimate_history("r1"), estimates.on_query)]
+        try:
+            got: list[tuple[str, bytes]] = []
+            for _ in range(int(WAIT_S / 0.2)):  # both queryables take a moment to reach the router
+                got = (query_all(logger, KEYS.truth_history, timeout=0.2)
+                       + query_all(logger, KEYS.all_estimate_history, timeout=0.2))
+                if len(got) == 2:
+                    break
+            assert sorted(got) == [(KEYS.estimate_history("r1"), b"r1-estimate-0"), (KEYS.truth_history, b"truth-0")]
+            assert query_all(r0, KEYS.estimate_history("r1"), timeout=1.0) == []  # a peer may not ask
+            assert query_all(r0, KEYS.truth_history, timeout=1.0) == []  # nor an agent for the truth
+        finally:
+            for q in qs:
+                q.undeclare()
 
 
 def test_only_the_monitor_reads_the_status_of_the_run(secure_router: tuple[str, Path]) -> None:
