@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -20,6 +21,7 @@ from threadpoolctl import threadpool_limits
 
 from agents.checkpoint import Journal, load
 from agents.core import AgentCore
+from swarm.faults import sense_lost
 from swarm.history import History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
@@ -72,8 +74,10 @@ class AgentLoop:
     """The process's state between zenoh and the core: what to publish, what is pending."""
 
     def __init__(self, core: AgentCore, pubs: dict[str, object], opts: AgentOptions,
-                 viz: AgentViz | None, estimates: History | None = None) -> None:
+                 viz: AgentViz | None, estimates: History | None = None,
+                 fetch: Callable[[int], list[Sense]] | None = None) -> None:
         self.core = core
+        self.fetch = fetch  # the world's history of this robot's senses from a tick on
         self.estimates = estimates  # what a restarted logger may ask for again
         self.pubs = pubs
         self.opts = opts
@@ -103,6 +107,8 @@ class AgentLoop:
         """Gossip first (cheap), then the senses: all in order in lockstep; in real time every
         sample is learnt but only the newest tick is estimated."""
         senses = [m for c, m in msgs if c == "sense"]
+        if senses:
+            self.heal(min(m.tick for m in senses))  # type: ignore[attr-defined]
         self.cpu.mark(None)
         for c, m in msgs:
             if c == "gossip":
@@ -116,6 +122,20 @@ class AgentLoop:
             senses = senses[-1:]
         for m in senses:
             self.on_sense(m)  # type: ignore[arg-type]
+
+    def heal(self, first: int) -> None:
+        """Senses come in tick order over a reliable link, so a gap before tick ``first`` (ticks
+        the world published, not the ones its fault model withheld) means a link was down, e.g. a
+        router restarting: learn them from the world's history before going on."""
+        sc, gap = self.core.sc, range(self.core.tick + 1, first)
+        if self.fetch is None or self.core.tick < 0 or not any(
+                not sense_lost(sc.faults, sc.seed, self.core.index, t) for t in gap):
+            return
+        healed = [m for m in self.fetch(gap.start) if m.tick < first]
+        for m in sorted(healed, key=lambda m: m.tick):
+            self.core.absorb(m, recovered=True)
+        log.info("ticks %d-%d missing: %d samples learnt from the world's history", gap.start, gap.stop - 1,
+                 len(healed))
 
     def on_sense(self, msg: Sense) -> None:
         if self.cpu_at_first_sense is None:
@@ -183,7 +203,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 "estimate": declare_pub(session, keys.estimate(robot)),
                 "cmd": declare_pub(session, keys.cmd(robot))}
         estimates = estimate_history(keys, robot, sc.restart.history_ticks)
-        loop = AgentLoop(core, pubs, opts, viz, estimates)
+        loop = AgentLoop(core, pubs, opts, viz, estimates,
+                         lambda since: fetch_senses(inbox, session, keys, robot, since))
         loop.source = str(session.info.zid()).encode()
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
@@ -269,11 +290,16 @@ def resume(core: AgentCore, path: str | None) -> int:
     return len(ckpt.senses)
 
 
+def fetch_senses(inbox: Inbox, session: object, keys: KeySpace, robot: str, since: int) -> list[Sense]:
+    """The world's history of ``robot``'s senses from tick ``since`` on, validated as if live."""
+    got = query_all(session, f"{keys.history(robot)}?since={since}")  # type: ignore[arg-type]
+    return [m for _, p in got if (m := inbox.validate(Raw("sense", keys.sense(robot), p))) is not None]  # type: ignore[misc]
+
+
 def recover(core: AgentCore, inbox: Inbox, session: object, keys: KeySpace, robot: str) -> None:
     """Fetch from the world's history the senses published after the checkpoint's last tick and
     learn them (the live subscription is already declared, so nothing falls between the two)."""
-    got = query_all(session, f"{keys.history(robot)}?since={core.tick + 1}")  # type: ignore[arg-type]
-    senses = [m for _, p in got if (m := inbox.validate(Raw("sense", keys.sense(robot), p))) is not None]
-    for s in sorted(senses, key=lambda m: m.tick):  # type: ignore[attr-defined]
+    senses = fetch_senses(inbox, session, keys, robot, core.tick + 1)
+    for s in sorted(senses, key=lambda m: m.tick):
         core.absorb(s, recovered=True)  # type: ignore[arg-type]
     log.info("recovered %d samples from the world's history (now at tick %d)", core.recovered, core.tick)

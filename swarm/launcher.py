@@ -314,9 +314,10 @@ def _supervise(kids: list[Child], world: Child, policy: Restart) -> ProcessFailu
 
 
 def _may_restart(k: Child, world: Child, policy: Restart) -> bool:
-    """Agents and the logger while the world runs; the world itself unless it finished."""
+    """Agents, the logger and the router while the world runs (the router on the same endpoint:
+    zenoh clients reconnect by themselves); the world itself unless it finished."""
     assert world.proc is not None
-    if not policy.enabled or k.restarts >= policy.max_per_process or k.name == "router":
+    if not policy.enabled or k.restarts >= policy.max_per_process:
         return False
     return k is world or world.proc.poll() is None
 

@@ -45,6 +45,7 @@ LOGGER_NICE = 10
 PULL_BATCH = 2000  # messages taken per turn
 PULL_IDLE_S = 0.01  # nothing queued: look again after this
 VIS_ROBOTS_PER_TICK = 5
+GAP_LAG_TICKS = 100  # a gap in the truth: fetch from this many ticks before it (agents' estimates lag)
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,7 @@ class Recorder:
         self.sense_seen: set[tuple[str, int]] = set()
         self.truth_ticks: set[int] = set()
         self.last_tick = -1
+        self.gap_from: int | None = None
         self.end: End | None = None
         ap = {a.id: a.position for a in sc.access_points}
         log_static_world(rec, (sc.arena.x, sc.arena.y), ap,
@@ -87,6 +89,8 @@ class Recorder:
             for rid, p in m.robots.items():
                 self.rec.set_time("tick", sequence=m.tick)
                 self.rec.log("events", rr.TextLog(f"{rid} starts at ({p.x:.2f}, {p.y:.2f})"))
+        if self.last_tick >= 0 and m.tick > self.last_tick + 1:
+            self.gap_from = self.last_tick + 1  # a link was down: the main loop fetches the gap
         self.truth_ticks.add(m.tick)
         self.last_tick = max(self.last_tick, m.tick)
         self.csv.truth(m)
@@ -125,10 +129,11 @@ class Recorder:
         self.csv.close()
 
 
-def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, Callable[[Any], None]]
-            ) -> dict[str, int]:
-    """A restarted logger records everything the histories still hold, validated as if it came
-    live (the reply's key names the robot, checked against the body); counts per channel."""
+def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, Callable[[Any], None]],
+            since: int = 0) -> dict[str, int]:
+    """Record everything the histories still hold from tick ``since`` on (a restarted logger: all
+    of it), validated as if it came live (the reply's key names the robot, checked against the
+    body); counts per channel."""
     asks: list[tuple[str, str, Callable[[str], str]]] = [
         (keys.truth_history, "truth", lambda k: keys.truth),
         (keys.all_history, "sense", lambda k: keys.sense(keys.robot_of(k, "history"))),
@@ -137,7 +142,7 @@ def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, C
     counts = {}
     for selector, channel, live_key in asks:
         msgs = []
-        for key, payload in query_all(session, f"{selector}?since=0"):  # type: ignore[arg-type]
+        for key, payload in query_all(session, f"{selector}?since={since}"):  # type: ignore[arg-type]
             try:
                 raw = Raw(channel, live_key(key), payload)
             except MessageError:
@@ -193,6 +198,12 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                 got = inbox.take_ready(PULL_BATCH)
                 for channel, msg in got:
                     handlers[channel](msg)  # type: ignore[operator]
+                if recorder.gap_from is not None:  # estimates may trail the truth by a little
+                    healed = recover(session, keys, inbox, handlers, max(0, recorder.gap_from - GAP_LAG_TICKS))
+                    log.info("ticks from %d missing: recovered %s", recorder.gap_from, healed)
+                    recorder.gap_from = None
+                    for k, n in healed.items():
+                        recovered[k] = recovered.get(k, 0) + n
                 if got:
                     last_msg = time.monotonic()
                     continue

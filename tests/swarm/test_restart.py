@@ -185,6 +185,28 @@ def test_sigkilled_logger_in_real_time_recovers_what_was_published_while_it_was_
 
 @pytest.mark.integration
 @pytest.mark.timeout(400)
+def test_sigkilled_router_is_restarted_and_the_gap_is_healed_from_the_histories(tmp_path: Path) -> None:
+    out = tmp_path / "router"
+    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}",
+                   "--set", "network.mode=client") as proc:
+        _wait_lines(out / "checkpoints" / "world.jsonl", KILL_AFTER_LINES, proc)
+        _kill(proc, "router")
+        stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr + stdout
+    summary = json.loads((out / "summary.json").read_text())
+    launcher = json.loads((out / "logs" / "launcher.stats.json").read_text())
+    assert launcher["restarts_by_process"] == {"router": 1}
+    assert summary["ticks_completed"] == TICKS
+    # everything published while no router carried it: learnt by the agents, recorded by the logger
+    assert summary["samples_lost"] == 0
+    assert _ticks_of(out, "truth.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
+    assert _ticks_of(out, "sense.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
+    assert sum(json.loads((out / "logs" / f"agent-{r}.stats.json").read_text())["recovered_samples"]
+               for r in ("r0", "r1", "r2")) > 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(400)
 def test_an_agent_that_dies_more_often_than_the_cap_ends_the_run_naming_it(tmp_path: Path) -> None:
     out = tmp_path / "cap"
     journal = out / "checkpoints" / "r1.jsonl"
