@@ -12,7 +12,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -23,7 +23,8 @@ from tests.conftest import SCENARIOS
 
 PAPER = str(SCENARIOS / "paper_3robots.yaml")
 TICKS = 600
-KILL_AFTER_LINES = 200  # checkpoint lines of r1 (about 200 ticks) before it is killed
+KILL_AFTER_LINES = 200  # checkpoint lines (about 200 ticks) before a process is killed
+EVERY_TICK = {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
 
 
 def _cmdline(c: object) -> list[str]:
@@ -68,6 +69,16 @@ def _wait_lines(path: Path, n: int, proc: subprocess.Popen[str], timeout: float 
     raise AssertionError(f"{path} never reached {n} lines")
 
 
+def _kill_in_real_time(out: Path, journal: Path, kill: Callable[[subprocess.Popen[str]], None], *sets: str) -> None:
+    """A real-time paper run of ``TICKS`` ticks into ``out``; ``kill`` once ``journal`` has
+    ``KILL_AFTER_LINES`` lines; the run must still end well."""
+    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}", *sets) as proc:
+        _wait_lines(journal, KILL_AFTER_LINES, proc)
+        kill(proc)
+        stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr + stdout
+
+
 def test_history_window_is_bounded_and_answers_since() -> None:
     h = sense_history(KeySpace("t"), ticks=5)
     for t in range(12):
@@ -81,11 +92,7 @@ def test_history_window_is_bounded_and_answers_since() -> None:
 @pytest.mark.timeout(400)
 def test_sigkilled_agent_is_restarted_and_loses_no_sample(tmp_path: Path) -> None:
     out = tmp_path / "crash"
-    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}") as proc:
-        _wait_lines(out / "checkpoints" / "r1.jsonl", KILL_AFTER_LINES, proc)
-        os.kill(_agent(proc, "r1"), signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 0, stderr + stdout
+    _kill_in_real_time(out, out / "checkpoints" / "r1.jsonl", lambda proc: os.kill(_agent(proc, "r1"), signal.SIGKILL))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == 1
     assert summary["samples_lost"] == 0
@@ -163,15 +170,11 @@ def _ticks_of(run: Path, name: str, who: str) -> dict[str, set[int]]:
 @pytest.mark.timeout(400)
 def test_sigkilled_logger_in_real_time_recovers_what_was_published_while_it_was_down(tmp_path: Path) -> None:
     out = tmp_path / "logger"
-    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}") as proc:
-        _wait_lines(out / "checkpoints" / "world.jsonl", KILL_AFTER_LINES, proc)
-        _kill(proc, "logger")
-        stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 0, stderr + stdout
+    _kill_in_real_time(out, out / "checkpoints" / "world.jsonl", lambda proc: _kill(proc, "logger"))
     assert json.loads((out / "summary.json").read_text())["restarts"] == 1
     # the world's and the agents' histories filled the gap: every tick's truth and senses
-    assert _ticks_of(out, "truth.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
-    assert _ticks_of(out, "sense.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
+    assert _ticks_of(out, "truth.csv", "robot") == EVERY_TICK
+    assert _ticks_of(out, "sense.csv", "robot") == EVERY_TICK
     # and every estimate an agent published: a real-time agent skips only the ticks it counts
     ap = _ticks_of(out, "ap_estimates.csv", "robot")
     for rid in ("r0", "r1", "r2"):
@@ -187,20 +190,16 @@ def test_sigkilled_logger_in_real_time_recovers_what_was_published_while_it_was_
 @pytest.mark.timeout(400)
 def test_sigkilled_router_is_restarted_and_the_gap_is_healed_from_the_histories(tmp_path: Path) -> None:
     out = tmp_path / "router"
-    with _launched("--out", str(out), "--set", "clock=realtime", "--set", f"ticks={TICKS}",
-                   "--set", "network.mode=client") as proc:
-        _wait_lines(out / "checkpoints" / "world.jsonl", KILL_AFTER_LINES, proc)
-        _kill(proc, "router")
-        stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 0, stderr + stdout
+    _kill_in_real_time(out, out / "checkpoints" / "world.jsonl", lambda proc: _kill(proc, "router"),
+                       "--set", "network.mode=client")
     summary = json.loads((out / "summary.json").read_text())
     launcher = json.loads((out / "logs" / "launcher.stats.json").read_text())
     assert launcher["restarts_by_process"] == {"router": 1}
     assert summary["ticks_completed"] == TICKS
     # everything published while no router carried it: learnt by the agents, recorded by the logger
     assert summary["samples_lost"] == 0
-    assert _ticks_of(out, "truth.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
-    assert _ticks_of(out, "sense.csv", "robot") == {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
+    assert _ticks_of(out, "truth.csv", "robot") == EVERY_TICK
+    assert _ticks_of(out, "sense.csv", "robot") == EVERY_TICK
     assert sum(json.loads((out / "logs" / f"agent-{r}.stats.json").read_text())["recovered_samples"]
                for r in ("r0", "r1", "r2")) > 0
 
