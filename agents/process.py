@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from agents.checkpoint import Journal, load
 from agents.core import AgentCore
 from swarm.faults import sense_lost
-from swarm.history import History, estimate_history
+from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import Sense, encode
@@ -128,14 +128,20 @@ class AgentLoop:
         the world published, not the ones its fault model withheld) means a link was down, e.g. a
         router restarting: learn them from the world's history before going on."""
         sc, gap = self.core.sc, range(self.core.tick + 1, first)
-        if self.fetch is None or self.core.tick < 0 or not any(
-                not sense_lost(sc.faults, sc.seed, self.core.index, t) for t in gap):
+        want = sum(not sense_lost(sc.faults, sc.seed, self.core.index, t) for t in gap)
+        if self.fetch is None or self.core.tick < 0 or want == 0:
             return
-        healed = [m for m in self.fetch(gap.start) if m.tick < first]
+        healed: list[Sense] = []
+        for _ in range(HEAL_ATTEMPTS):  # the world's queryable may reach us a moment after its senses
+            healed = [m for m in self.fetch(gap.start) if m.tick < first]
+            if len(healed) >= want:
+                break
+            time.sleep(HEAL_RETRY_S)
         for m in sorted(healed, key=lambda m: m.tick):
             self.core.absorb(m, recovered=True)
-        log.info("ticks %d-%d missing: %d samples learnt from the world's history", gap.start, gap.stop - 1,
-                 len(healed))
+        log.log(logging.INFO if len(healed) >= want else logging.WARNING,
+                "ticks %d-%d missing: %d of %d samples learnt from the world's history",
+                gap.start, gap.stop - 1, len(healed), want)
 
     def on_sense(self, msg: Sense) -> None:
         if self.cpu_at_first_sense is None:

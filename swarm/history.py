@@ -19,6 +19,10 @@ from swarm.errors import MessageError
 from swarm.keys import KeySpace
 from swarm.transport import JSON
 
+# A process that sees a gap asks again until it is filled: a router coming back re-declares the
+# world's queryable a moment after its publications flow again.
+HEAL_ATTEMPTS, HEAL_RETRY_S = 10, 0.2
+
 
 class History:
     """The last ``ticks`` payloads of each series (a robot id, or ``truth``).

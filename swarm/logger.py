@@ -30,6 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from swarm.errors import MessageError
 from swarm.faults import sense_lost
+from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import End, Estimate, Sense, Truth
@@ -156,6 +157,23 @@ def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, C
     return counts
 
 
+def heal_gap(recorder: Recorder, fetch: Callable[[int], dict[str, int]], recovered: dict[str, int]) -> None:
+    """A gap in the truth (a link or the router was down): fetch the histories from a little before
+    it (estimates trail the truth), again until the gap's first tick is in (the world's queryable
+    may reach us a moment after its messages); counts added to ``recovered``."""
+    gap, recorder.gap_from = recorder.gap_from, None
+    assert gap is not None
+    for _ in range(HEAL_ATTEMPTS):
+        for k, n in fetch(max(0, gap - GAP_LAG_TICKS)).items():
+            recovered[k] = recovered.get(k, 0) + n
+        if gap in recorder.truth_ticks:
+            break
+        time.sleep(HEAL_RETRY_S)
+    log.log(logging.INFO if gap in recorder.truth_ticks else logging.WARNING,
+            "ticks from %d missing: %s, recovered so far %s", gap,
+            "healed" if gap in recorder.truth_ticks else "not in the histories", recovered)
+
+
 def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
@@ -198,12 +216,8 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                 got = inbox.take_ready(PULL_BATCH)
                 for channel, msg in got:
                     handlers[channel](msg)  # type: ignore[operator]
-                if recorder.gap_from is not None:  # estimates may trail the truth by a little
-                    healed = recover(session, keys, inbox, handlers, max(0, recorder.gap_from - GAP_LAG_TICKS))
-                    log.info("ticks from %d missing: recovered %s", recorder.gap_from, healed)
-                    recorder.gap_from = None
-                    for k, n in healed.items():
-                        recovered[k] = recovered.get(k, 0) + n
+                if recorder.gap_from is not None:
+                    heal_gap(recorder, lambda since: recover(session, keys, inbox, handlers, since), recovered)
                 if got:
                     last_msg = time.monotonic()
                     continue
