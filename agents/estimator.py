@@ -27,7 +27,7 @@ from agents.kernels import KernelName, kernel
 from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
 from agents.samples import SampleSet
 from swarm.messages import sym2
-from swarm.scenario import DEFAULT_RESOLUTIONS
+from swarm.scenario import DEFAULT_RESOLUTIONS, HyperPriorConfig, LogNormalConfig
 
 Array = NDArray[np.float64]
 EstimatorMean = Literal["bayes", "path_loss", "constant"]
@@ -106,15 +106,15 @@ class EstimatorConfig:
                                hyper_prior=_hyper_prior(gp.hyperprior))
 
 
-def _hyper_prior(cfg: object | None) -> HyperPrior | None:
+def _hyper_prior(cfg: HyperPriorConfig | None) -> HyperPrior | None:
     """The scenario's ``agent.gp.hyperprior`` as the fit's :class:`HyperPrior`."""
     if cfg is None:
         return None
 
-    def ln(v: object | None) -> LogNormal | None:
-        return LogNormal(v.median, v.log_std) if v is not None else None  # type: ignore[attr-defined]
+    def ln(v: LogNormalConfig | None) -> LogNormal | None:
+        return LogNormal(v.median, v.log_std) if v is not None else None
 
-    return HyperPrior(ln(cfg.length), ln(cfg.signal_std))  # type: ignore[attr-defined]
+    return HyperPrior(ln(cfg.length), ln(cfg.signal_std))
 
 
 @dataclass(frozen=True)
