@@ -127,9 +127,11 @@ class AgentLoop:
         """Senses come in tick order over a reliable link, so a gap before tick ``first`` (ticks
         the world published, not the ones its fault model withheld) means a link was down, e.g. a
         router restarting: learn them from the world's history before going on."""
+        if self.fetch is None or self.core.tick < 0 or first <= self.core.tick + 1:
+            return  # the usual case, checked before any work: no gap
         sc, gap = self.core.sc, range(self.core.tick + 1, first)
         want = sum(not sense_lost(sc.faults, sc.seed, self.core.index, t) for t in gap)
-        if self.fetch is None or self.core.tick < 0 or want == 0:
+        if want == 0:
             return
         healed: list[Sense] = []
         for _ in range(HEAL_ATTEMPTS):  # the world's queryable may reach us a moment after its senses

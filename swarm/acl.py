@@ -81,25 +81,27 @@ def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
                                                        f"{ns}/alive/monitor/{NODE_IDS['monitor']}"),
     }
     world = common_name("world", NODE_IDS["world"])
-    # (asks, answers): every node answers its own status queryable, the monitor (swarm status) asks
-    queries: dict[str, tuple[list[str], list[str]]] = {
-        world: ([], [keys.all_history, keys.truth_history, keys.status("world", NODE_IDS["world"])]),
+    # (asks, answers, wildcards): every node answers its own status queryable, the monitor
+    # (swarm status) asks
+    queries: dict[str, tuple[list[str], list[str], tuple[str, ...]]] = {
+        world: ([], [keys.all_history, keys.truth_history, keys.status("world", NODE_IDS["world"])], ()),
         common_name("logger", NODE_IDS["logger"]): (
             [keys.all_history, keys.truth_history, keys.all_estimate_history],
-            [keys.status("logger", NODE_IDS["logger"])]),
-        common_name("monitor", NODE_IDS["monitor"]): ([keys.all_status], []),
+            [keys.status("logger", NODE_IDS["logger"])], ()),
+        common_name("monitor", NODE_IDS["monitor"]): ([keys.all_status], [], ()),
     }
     for rid in robots:
         nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip, keys.end],
                                             keys.alive("agent", rid))
         # a restarted agent fetches its missed senses
-        queries[common_name("agent", rid)] = ([keys.history(rid)], [keys.estimate_history(rid),
-                                                                    keys.status("agent", rid)])
+        # a restarted logger asks every agent at once for its estimates
+        queries[common_name("agent", rid)] = ([keys.history(rid)],
+                                              [keys.estimate_history(rid), keys.status("agent", rid)],
+                                              (keys.all_estimate_history,))
     rules, subjects, policies = [], [], []
     for name, (puts, hears, token) in nodes.items():
-        # a restarted logger asks every agent at once for its estimates
-        wild = (keys.all_estimate_history,) if name.startswith(common_name("agent", "")) else ()
-        mine = _node(name, puts, hears, token, keys) + _queries(name, *queries.get(name, ([], [])), keys, wild)
+        asks, answers, wildcards = queries.get(name, ([], [], ()))
+        mine = _node(name, puts, hears, token, keys) + _queries(name, asks, answers, keys, wildcards)
         rules += mine
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})
