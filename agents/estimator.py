@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -36,6 +36,17 @@ EstimatorMean = Literal["bayes", "path_loss", "constant"]
 BAYES_BOUNDS = ((1e-2, 1e4), (0.004, 20.0), (1e-2, 1e3))
 BAYES_STARTS = (Hyper(4.0, 0.01, 4.0), Hyper(4.0, 1.0, 4.0))
 FIRST_FIT_ROUNDS = 2  # alternations of (AP posterior, hyperparameters) on the first fit
+# Model-discrepancy check (delete-one-block jackknife, Efron & Tibshirani Ch. 11): the posterior
+# mean is recomputed without each of JACK_BLOCKS consecutive stretches of the path. Where the
+# log-distance model holds, the means agree within the posterior; in a real building each stretch
+# is bent its own way and their spread, not the posterior's curvature, is the honest uncertainty.
+JACK_BLOCKS = 5
+JACK_MIN_SAMPLES = 20  # fewer: blocks of < 4 samples say nothing; no check
+JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the candidates per level
+# the spread is added JACK_SCALE times: a delete-one-block jackknife of spatially correlated
+# errors underestimates them (neighbouring blocks share their bias); 2 is what held the truth at
+# 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
+JACK_SCALE = 2.0
 
 
 @dataclass(frozen=True)
@@ -43,20 +54,23 @@ class BayesFit:
     """A refit of the Bayesian model: hyperparameters and the AP posterior they give."""
 
     hyper: Hyper
-    posterior: ApPosterior
+    posterior: ApPosterior  # its covariance includes the discrepancy spread
+    spread: Array | None = None  # the jackknife covariance of the mean (m^2), None: not checked
 
 
 def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prior: Gaussian2,
               box: PriorBox, grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
               max_fit_samples: int | None, refit_hyper: bool = True,
-              hyper_prior: HyperPrior | None = None) -> BayesFit:
+              hyper_prior: HyperPrior | None = None, spread: Array | None = None) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
     log-distance shape fits nothing and the GP would learn to absorb the path loss).
     ``w`` are the samples' weights (:class:`agents.samples.SampleSet`: a merged sample's noise
     variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior); ``hyper_prior``
-    the residual's hyperprior (MAP instead of maximum likelihood).
+    the residual's hyperprior (MAP instead of maximum likelihood). The discrepancy ``spread``
+    (:func:`jackknife_spread`) is recomputed with the hyperparameters, else the previous one is
+    kept, and added to the posterior's covariance.
     Pure: safe in a worker thread."""
     hyper = start
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
@@ -68,7 +82,32 @@ def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prio
                                     (H, prior.cov), 1.0 / w, bounds=BAYES_BOUNDS, starts=BAYES_STARTS,
                                     screen=True, hyper_prior=hyper_prior)
         c_hat = None
-    return BayesFit(hyper, _posterior(kind, X, y, w, hyper, prior, box, grid, levels))
+    post = _posterior(kind, X, y, w, hyper, prior, box, grid, levels)
+    if rounds or spread is None:
+        spread = jackknife_spread(kind, X, y, w, hyper, prior, box, grid, levels)
+    return BayesFit(hyper, inflate(post, spread), spread)
+
+
+def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+                     box: PriorBox, grid: int, levels: int) -> Array | None:
+    """``(g - 1) / g sum_k (m_k - m_bar)(m_k - m_bar)^T`` over the posterior means ``m_k`` without
+    block ``k`` (consecutive samples); None below JACK_MIN_SAMPLES."""
+    n = len(y)
+    if n < JACK_MIN_SAMPLES:
+        return None
+    block = np.arange(n) * JACK_BLOCKS // n
+    g = max(grid // JACK_GRID_DIVISOR, 8)
+    means = np.array([_posterior(kind, X[block != k], y[block != k], w[block != k], hyper, prior, box,
+                                 g, levels).mean for k in range(JACK_BLOCKS)])
+    d = means - means.mean(0)
+    return (JACK_BLOCKS - 1) / JACK_BLOCKS * (d.T @ d)
+
+
+def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
+    """The posterior with ``JACK_SCALE`` times the discrepancy spread added to its covariance."""
+    if spread is None:
+        return post
+    return replace(post, cov=post.cov + JACK_SCALE * spread)
 
 
 def _posterior(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
@@ -246,7 +285,9 @@ class RobotEstimator:
             if ap in hyper:
                 post = _posterior(self.cfg.kernel, ss.X, ss.y, ss.w, hyper[ap], prior, box,
                                   self.cfg.grid, len(self.cfg.resolutions))
-                fit = BayesFit(hyper[ap], post)
+                spread = jackknife_spread(self.cfg.kernel, ss.X, ss.y, ss.w, hyper[ap], prior, box,
+                                          self.cfg.grid, len(self.cfg.resolutions))
+                fit = BayesFit(hyper[ap], inflate(post, spread), spread)
             else:
                 fit = fit_bayes(self.cfg.kernel, ss.X, ss.y, ss.w, gp.hyper, prior, box, self.cfg.grid,
                                 len(self.cfg.resolutions), None, self._rng(ap, n), self.cfg.max_fit_samples,
@@ -277,7 +318,7 @@ class RobotEstimator:
                                self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
                                self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n),
-                               self.cfg.hyper_prior)
+                               self.cfg.hyper_prior, prev.spread if prev else None)
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 

@@ -10,7 +10,10 @@ Covariance (first order): ``Sigma = S_i + R S_j R^T + J J^T var_psi`` (``S`` the
 2x2 covariances; the two robots' samples are independent) with
 ``J = dR/dphi (p_j - a_j)`` and ``var_psi`` the sum of both frames' heading variances. With several
 APs, the per-AP estimates are fused by inverse-covariance weighting (their shared heading term is
-treated as independent, which makes the fused covariance slightly optimistic).
+treated as independent, which makes the fused covariance slightly optimistic). When the per-AP
+estimates disagree beyond their covariances (real buildings bend each AP's estimate its own way),
+the fused covariance is scaled by the Birge ratio ``chi^2 / dof`` of their spread about the fused
+value (never below 1): consistent estimates keep the product, inconsistent ones widen it.
 """
 
 from __future__ import annotations
@@ -89,7 +92,16 @@ def fuse(estimates: list[tuple[Array, Array]]) -> tuple[Array, Array]:
     info = sum(infos)
     vec = sum(np.einsum("...ij,...j->...i", Si, p) for Si, (p, _) in zip(infos, estimates, strict=True))
     P = np.linalg.inv(info)
-    return np.einsum("...ij,...j->...i", P, vec), 0.5 * (P + np.swapaxes(P, -1, -2))
+    p = np.einsum("...ij,...j->...i", P, vec)
+    P = P * birge_ratio(p, infos, estimates)[..., None, None]
+    return p, 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def birge_ratio(p: Array, infos: list[Array], estimates: list[tuple[Array, Array]]) -> Array:
+    """``max(1, chi^2 / dof)`` of the estimates about their fused value ``p`` (``dof = 2 (n - 1)``)."""
+    chi2 = sum(np.einsum("...i,...ij,...j->...", q - p, Si, q - p)
+               for Si, (q, _) in zip(infos, estimates, strict=True))
+    return np.maximum(1.0, np.asarray(chi2) / (2 * (len(estimates) - 1)))
 
 
 def locate_neighbors(me: FrameView, peers: dict[str, FrameView]) -> dict[str, RelativeFix]:
