@@ -101,13 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="write summary.json for a run folder and print the table")
     ev.add_argument("run_dir", type=Path)
     ev.add_argument("--json", action="store_true", help="print summary.json instead of the table")
-    rp = sub.add_parser("replay", help="run the estimator offline over recorded RSSI trajectories")
-    rp.add_argument("files", nargs="+", type=Path)
+    rp = sub.add_parser("replay", help="run every robot's estimator over a recording (SPEC section 6)")
+    rp.add_argument("files", nargs="+", type=Path, help="the recording's CSV files")
     rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    rp.add_argument("--scenario", default=None, help="scenario whose agent settings to use")
-    rp.add_argument("--starts", type=Path, help="CSV robot,x,y,heading of each start in a common frame")
-    rp.add_argument("--json", action="store_true")
-    rp.add_argument("--every", action="store_true", help="print the estimate after every sample")
+    rp.add_argument("--scenario", default=None, help="scenario whose settings to use (dt, arena, agent)")
+    rp.add_argument("--truth", type=Path, help="starts.csv: robot,x_m,y_m,heading_rad in the common frame")
+    rp.add_argument("--starts", type=Path, help=argparse.SUPPRESS)  # the first replay's name of --truth
+    rp.add_argument("--aps", type=Path, help="aps.csv: ap,x_m,y_m[,z_m] in the common frame")
+    rp.add_argument("--json", action="store_true", help="print SPEC section 6's JSON object")
     return ap
 
 

@@ -9,6 +9,7 @@ from swarm.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 LAB_DATA = ROOT / "tests" / "data" / "hgprl-lab"  # a copy of ../shared/data/hgprl-lab (see its README)
+BLE_DATA = ROOT / "tests" / "data" / "ble-tracks"  # a copy of ../shared/data/ble-tracks (CC0, see its README)
 
 
 @pytest.fixture

@@ -1,130 +1,236 @@
-"""``swarm replay FILE...``: one agent estimator per recorded RSSI trajectory, fed in path order.
+"""``swarm replay FILE... [--truth STARTS] [--aps APS] [--json]`` (SPEC section 6).
 
-Input format (``../shared/data/hgprl-lab/``): CSV ``seq,x_m,y_m,rssi_value`` per robot, positions
-in the robot's own start frame. A bad row (non-numeric, NaN/inf, impossible RSSI) is reported with
-its line number and skipped. Output: the AP estimate per file (keyed by file stem) in the robot's
-own frame; ``--starts`` (CSV ``robot,x,y,heading``) adds the pairwise relative-position errors
-implied by those starts at the last sample.
+Every robot of a recording (:mod:`swarm.recordings`) gets the agent core of a live run
+(:class:`agents.core.AgentCore`), fed the recording's readings tick by tick (ticks of the
+scenario's ``dt``) in lockstep, with gossip between the robots as in a live run, so the channel is
+shared as it is there. The recording's robots are the runtime's ``r0 .. r{N-1}`` in natural order
+of their names; the output uses the recording's names.
+
+Output: each robot's final AP estimates in its own frame, and ``relative[i][j]``: robot j's start
+position in robot i's start frame by Eq. 11 from both robots' final AP posteriors, fused over every
+AP they share. With ``--truth`` (``starts.csv``) and ``--aps`` (``aps.csv``) it scores itself.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from agents.estimator import EstimatorConfig, RobotEstimator
-from agents.relative import relative_position
+from agents.core import AgentCore
+from agents.relative import FrameView, locate_neighbors
 from swarm.errors import DataFileError
-from swarm.frames import frame_to_world, to_frame
+from swarm.evaluation import CHI2_95_2D
+from swarm.frames import to_frame
+from swarm.messages import Pose, Sense
+from swarm.recordings import Recording, TickSense, read_aps, read_recording, read_starts
 from swarm.scenario import Scenario, load_scenario, parse_scenario
 
-COLUMNS = ["seq", "x_m", "y_m", "rssi_value"]
-RSSI_RANGE = (-150.0, 150.0)  # dB-like values, possibly shifted positive (see the data README)
+Start = tuple[float, float, float]
 
 
-def read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Positions (n, 2), RSSI (n,), and one warning per skipped row."""
+def runtime_ids(rec: Recording) -> dict[str, str]:
+    """Recording robot name -> runtime id ``rK`` (natural order of the names)."""
+    return {name: f"r{k}" for k, name in enumerate(rec.robots)}
+
+
+def recording_scenario(rec: Recording, base: Scenario) -> Scenario:
+    """``base`` with the recording's robots, APs and length (the AP positions are unknown: the
+    agents never read them)."""
+    data = base.model_dump(mode="json", by_alias=True)
+    data["robots"] = {**data["robots"], "count": len(rec.robots), "start": "random"}
+    data["access_points"] = [{"id": ap, "position": [0.0, 0.0]} for ap in rec.ap_ids]
+    data["ticks"] = rec.ticks(base.dt)
+    return Scenario.model_validate(data)
+
+
+def sense_message(ts: TickSense, rid: str) -> Sense:
+    """A recorded tick as the world's ``sense``; without a compass the start frames share the
+    common axes, so the heading in the common reference is the odometry heading."""
+    x, y, th = ts.pose
+    compass = ts.compass if ts.compass is not None else th
+    return Sense(v=1, robot=rid, tick=ts.tick, t=ts.t, odom=Pose(x=x, y=y, theta=th), compass=compass,
+                 rssi=dict(ts.rssi))
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    robots: dict[str, dict[str, Any]]  # SPEC's "robots"
+    relative: dict[str, dict[str, dict[str, Any]]]  # SPEC's "relative"
+    frame_headings: dict[str, float]
+
+
+def _cov3(c: np.ndarray) -> list[float]:
+    return [float(c[0, 0]), float(c[0, 1]), float(c[1, 1])]
+
+
+def replay(rec: Recording, sc: Scenario) -> ReplayResult:
+    """Every robot's agent core over the recording, in lockstep, in this process."""
+    with threadpool_limits(1):  # as every agent process
+        return _replay(rec, recording_scenario(rec, sc))
+
+
+def _replay(rec: Recording, sc: Scenario) -> ReplayResult:
+    ids = runtime_ids(rec)
+    cores = {rid: AgentCore(rid, sc) for rid in ids.values()}
+    by_tick: dict[int, list[TickSense]] = {}
+    for ts in rec.senses(sc.dt):
+        by_tick.setdefault(ts.tick, []).append(ts)
     try:
-        text = path.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise DataFileError(f"{path}: expected a readable CSV file, got {exc.strerror}") from exc
-    rows = list(csv.reader(text))
-    if not rows or [c.strip() for c in rows[0]] != COLUMNS:
-        got = ",".join(rows[0]) if rows else "nothing"
-        raise DataFileError(f"{path}: expected header {','.join(COLUMNS)}, got {got}")
-    pts, vals, warnings = [], [], []
-    for lineno, row in enumerate(rows[1:], start=2):
-        try:
-            if len(row) != 4:
-                raise ValueError(f"expected 4 columns, got {len(row)}")
-            x, y, r = float(row[1]), float(row[2]), float(row[3])
-            if not all(math.isfinite(v) for v in (x, y, r)):
-                raise ValueError("expected finite numbers, got NaN or inf")
-            if not RSSI_RANGE[0] <= r <= RSSI_RANGE[1]:
-                raise ValueError(f"expected RSSI in {list(RSSI_RANGE)}, got {r}")
-        except ValueError as exc:
-            warnings.append(f"{path.name}:{lineno}: skipped ({exc})")
-            continue
-        pts.append((x, y))
-        vals.append(r)
-    if len(pts) < 3:
-        raise DataFileError(f"{path}: expected at least 3 valid rows, got {len(pts)}")
-    return np.array(pts), np.array(vals), warnings
+        for tick in sorted(by_tick):
+            gossip = []
+            for ts in by_tick[tick]:
+                core = cores[ids[ts.robot]]
+                core.on_sense(sense_message(ts, ids[ts.robot]))
+                out = core.outgoing(tick)
+                if out is not None:
+                    gossip.append(out)
+            for g in gossip:
+                for rid, core in cores.items():
+                    if rid != g.robot:
+                        core.on_gossip(g)
+            for ts in by_tick[tick]:
+                cores[ids[ts.robot]].finish(tick)
+        return _result(rec, ids, cores)
+    finally:
+        for core in cores.values():
+            core.close()
 
 
-def replay(files: list[Path], sc: Scenario, every: bool = False) -> tuple[dict[str, dict], list[str]]:
-    cfg = EstimatorConfig.from_scenario(sc.agent, sc.arena)  # the AP's prior box: the arena's size
-    results: dict[str, dict] = {}
-    warnings: list[str] = []
-    for i, f in enumerate(files):
-        X, y, w = read_trajectory(f)
-        warnings += w
-        est = RobotEstimator(cfg, ["ap"], seed=sc.seed * 1000 + i)
-        trace = []
-        for p, v in zip(X, y, strict=True):
-            est.add(p, {"ap": float(v)})
-            if every and est.ready:
-                fix = est.locate(p)["ap"]
-                trace.append([fix.x, fix.y, fix.var])
-        fix = est.locate(X[-1])["ap"]
-        results[f.stem] = {"ap": [fix.x, fix.y], "var": fix.var, "cov": fix.cov2.tolist(),
-                           "samples": len(X), "last": X[-1].tolist()}
-        if fix.posterior is not None:
-            results[f.stem]["p_path_loss"] = fix.posterior.p_path_loss
-        if every:
-            results[f.stem]["trace"] = trace
-    return results, warnings
+def _result(rec: Recording, ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
+    robots: dict[str, dict[str, Any]] = {}
+    views: dict[str, FrameView] = {}
+    headings: dict[str, float] = {}
+    for name, rid in ids.items():
+        core = cores[rid]
+        fixes = {a: f for a, f in core.estimator.locate(core.pose[:2]).items() if f.ready}
+        robots[name] = {"samples": core.estimator.samples,
+                        "aps": {a: {"x": f.x, "y": f.y, "cov": _cov3(f.cov2)} for a, f in sorted(fixes.items())}}
+        # the start: the origin of the own frame
+        views[name] = FrameView({a: ((f.x, f.y), f.cov2) for a, f in fixes.items()}, (0.0, 0.0),
+                                core.heading.mean, core.heading.var)
+        headings[name] = core.heading.mean
+    relative: dict[str, dict[str, dict[str, Any]]] = {}
+    for i, me in views.items():
+        peers = {j: v for j, v in views.items() if j != i}
+        fixes = locate_neighbors(me, peers) if me.ap else {}
+        relative[i] = {j: {"x": f.position[0], "y": f.position[1],
+                           "cov": [f.cov[0][0], f.cov[0][1], f.cov[1][1]]}
+                       for j, f in sorted(fixes.items()) if all(map(math.isfinite, (*f.position, *f.cov[0], *f.cov[1])))}
+    return ReplayResult(robots, relative, headings)
 
 
-def read_starts(path: Path) -> dict[str, tuple[float, float, float]]:
-    out = {}
-    for lineno, row in enumerate(csv.DictReader(path.open()), start=2):
-        try:
-            out[row["robot"]] = (float(row["x"]), float(row["y"]), float(row["heading"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise DataFileError(f"{path}:{lineno}: expected robot,x,y,heading, got {row} ({exc})") from exc
+# ----------------------------------------------------------------------------- scores
+
+
+def inside95(err: np.ndarray, cov: list[float]) -> bool:
+    """Whether the error lies in the 95 % ellipse of ``cov`` = (xx, xy, yy)."""
+    xx, xy, yy = cov
+    det = xx * yy - xy * xy
+    if not (det > 0 and math.isfinite(det)):
+        return False
+    dx, dy = float(err[0]), float(err[1])
+    return (yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D
+
+
+def radius95(cov: list[float]) -> float:
+    """The 95 % ellipse's equal-area radius, ``sqrt(chi2 sqrt(det))`` (m)."""
+    xx, xy, yy = cov
+    return math.sqrt(CHI2_95_2D * math.sqrt(max(xx * yy - xy * xy, 0.0)))
+
+
+def ap_errors(res: ReplayResult, starts: Mapping[str, Start],
+              aps: Mapping[str, tuple[float, float]]) -> list[tuple[str, str, np.ndarray, list[float]]]:
+    """``(robot, ap, error vector, cov)`` for every scored AP estimate (truth in the robot's frame)."""
+    out = []
+    for r, v in res.robots.items():
+        for a, e in v["aps"].items():
+            if r in starts and a in aps:
+                truth = to_frame(starts[r], *aps[a])
+                out.append((r, a, np.array([e["x"] - truth[0], e["y"] - truth[1]]), e["cov"]))
     return out
 
 
-def pairwise_errors(results: dict[str, dict], starts: dict[str, tuple[float, float, float]]) -> dict[str, float]:
-    errs = {}
-    for i, ri in results.items():
-        for j, rj in results.items():
-            if i == j or i not in starts or j not in starts:
-                continue
-            si, sj = starts[i], starts[j]
-            p, _ = relative_position(np.array(ri["ap"]), np.array(ri["cov"]), np.array(rj["ap"]),
-                                     np.array(rj["cov"]), np.array(rj["last"]), si[2], sj[2])
-            truth = to_frame(si, *frame_to_world(sj, rj["last"]).tolist())
-            errs[f"{i}->{j}"] = math.dist(p, truth)
-    return errs
+def rel_errors(res: ReplayResult, starts: Mapping[str, Start]) -> list[tuple[str, str, np.ndarray, list[float]]]:
+    """``(observer, target, error vector, cov)``: truth ``R(-heading_i) (start_j - start_i)``."""
+    out = []
+    for i, row in res.relative.items():
+        for j, e in row.items():
+            if i in starts and j in starts:
+                truth = to_frame(starts[i], starts[j][0], starts[j][1])
+                out.append((i, j, np.array([e["x"] - truth[0], e["y"] - truth[1]]), e["cov"]))
+    return out
+
+
+def _rmse(errs: list[np.ndarray]) -> float | None:
+    return float(math.sqrt(np.mean([float(e @ e) for e in errs]))) if errs else None
+
+
+def _cover(rows: list[tuple[str, str, np.ndarray, list[float]]]) -> float | None:
+    return float(np.mean([inside95(e, c) for *_, e, c in rows])) if rows else None
+
+
+def scores(res: ReplayResult, starts: Mapping[str, Start],
+           aps: Mapping[str, tuple[float, float]] | None) -> dict[str, Any]:
+    """SPEC section 6's ``scores``: the AP keys need ``aps``."""
+    rel = rel_errors(res, starts)
+    out: dict[str, Any] = {}
+    if aps is not None:
+        ap = ap_errors(res, starts, aps)
+        out |= {"ap_rmse_m": _rmse([e for *_, e, _ in ap]), "ap_coverage95": _cover(ap)}
+    return out | {"rel_rmse_m": _rmse([e for *_, e, _ in rel]), "rel_coverage95": _cover(rel), "pairs": len(rel)}
+
+
+def report(res: ReplayResult, starts: Mapping[str, Start] | None,
+           aps: Mapping[str, tuple[float, float]] | None) -> dict[str, Any]:
+    """Exactly SPEC section 6's JSON object."""
+    out: dict[str, Any] = {"robots": res.robots, "relative": res.relative}
+    if starts is not None:
+        out["scores"] = scores(res, starts, aps)
+    return out
+
+
+# ----------------------------------------------------------------------------- command
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    if args.scenario:
+        return load_scenario(args.scenario, args.overrides)
+    return parse_scenario("name: replay", args.overrides)
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.scenario:
-        sc = load_scenario(args.scenario, args.overrides)
-    else:
-        sc = parse_scenario("name: replay", args.overrides)
-    results, warnings = replay(list(args.files), sc, every=args.every)
-    for w in warnings:
+    sc = _scenario(args)
+    truth_file = args.truth or args.starts
+    if args.aps and not truth_file:
+        raise DataFileError("--aps: expected --truth STARTS beside it (an AP is scored in a robot's start frame), "
+                            "got none")
+    starts = read_starts(truth_file) if truth_file else None  # bad truth files exit 2 before any work
+    aps = read_aps(args.aps) if args.aps else None
+    rec = read_recording(args.files, dt=sc.dt)
+    for w in rec.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    errs = pairwise_errors(results, read_starts(args.starts)) if args.starts else {}
+    res = replay(rec, sc)
+    out = report(res, starts, aps)
     if args.json:
-        out = {k: {"ap": v["ap"], "var": v["var"]} | ({"trace": v["trace"]} if "trace" in v else {})
-               for k, v in results.items()}
-        if errs:
-            out["relative_errors_m"] = errs  # type: ignore[assignment]
         print(json.dumps(out))
-    else:
-        for k, v in results.items():
-            print(f"{k}: AP at ({v['ap'][0]:.3f}, {v['ap'][1]:.3f}) m in its own frame, var {v['var']:.4f} m^2, "
-                  f"{v['samples']} samples")
-        for k, e in errs.items():
-            print(f"{k}: relative error {e:.3f} m")
+        return 0
+    for r, v in out["robots"].items():
+        for a, e in v["aps"].items():
+            print(f"{r} {a}: AP at ({e['x']:.3f}, {e['y']:.3f}) m in its own frame, "
+                  f"95 % radius {radius95(e['cov']):.2f} m, {v['samples']} samples")
+    for i, row in out["relative"].items():
+        for j, e in row.items():
+            print(f"{i} sees {j}'s start at ({e['x']:.3f}, {e['y']:.3f}) m, 95 % radius {radius95(e['cov']):.2f} m")
+    if "scores" in out:
+        print("scores: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                                     for k, v in out["scores"].items()))
     return 0
