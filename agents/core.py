@@ -304,7 +304,7 @@ class AgentCore:
         neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1],
                                                    cov=self._aged(f.cov, tick - gossip[rid].tick),
                                                    age_ticks=max(0, tick - gossip[rid].tick))
-                     for rid in sorted(fixes) if _finite_fix(f := fixes[rid])}
+                     for rid in sorted(fixes) if finite_fix(f := fixes[rid])}
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3
         est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
@@ -375,7 +375,7 @@ class AgentCore:
         self.estimator.close()
 
 
-def _finite_fix(f: RelativeFix) -> bool:
+def finite_fix(f: RelativeFix) -> bool:
     return all(math.isfinite(v) for v in (*f.position, *f.cov[0], *f.cov[1]))
 
 

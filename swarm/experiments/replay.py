@@ -19,13 +19,12 @@ import math
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from agents.core import AgentCore
+from agents.core import AgentCore, finite_fix
 from agents.relative import FrameView, locate_neighbors
 from swarm.errors import DataFileError
 from swarm.evaluation import CHI2_95_2D
@@ -124,7 +123,7 @@ def _result(rec: Recording, ids: dict[str, str], cores: dict[str, AgentCore]) ->
         fixes = locate_neighbors(me, peers) if me.ap else {}
         relative[i] = {j: {"x": f.position[0], "y": f.position[1],
                            "cov": [f.cov[0][0], f.cov[0][1], f.cov[1][1]]}
-                       for j, f in sorted(fixes.items()) if all(map(math.isfinite, (*f.position, *f.cov[0], *f.cov[1])))}
+                       for j, f in sorted(fixes.items()) if finite_fix(f)}
     return ReplayResult(robots, relative, headings)
 
 

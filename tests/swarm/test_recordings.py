@@ -79,7 +79,7 @@ def test_truth_files() -> None:
 
 def test_bad_truth_files_name_the_line(tmp_path) -> None:
     p = _write(tmp_path, "starts.csv", ["robot,x_m,y_m,heading_rad", "a,1,2,0", "b,1,two,0"])
-    with pytest.raises(DataFileError, match="starts.csv:3"):
+    with pytest.raises(DataFileError, match=r"starts\.csv:3"):
         read_starts(p)
     p = _write(tmp_path, "aps.csv", ["name,x,y"])
     with pytest.raises(DataFileError, match="expected header ap,x_m,y_m"):
