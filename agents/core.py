@@ -23,7 +23,7 @@ from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
 from agents.relative import FrameView, RelativeFix, locate_neighbors
-from swarm.faults import gossip_sent_at
+from swarm.faults import gossip_at
 from swarm.messages import (
     ApEstimate,
     ChannelSummary,
@@ -163,7 +163,7 @@ class AgentCore:
         older one; None when the fault model drops it or the real-time budget skips the tick."""
         if not self.gossip_due(tick):
             return None
-        made = gossip_sent_at(self.sc.faults, self.sc.seed, self.index, tick)
+        made = gossip_at(self.sc, self.index, tick)
         if made is None:
             self.gossip_dropped += 1
             return None
@@ -274,7 +274,7 @@ class AgentCore:
             if r in self.peers and not self.peers[r].alive:
                 continue
             # the fault model says which gossip r sends at this tick (none: do not wait for it)
-            made = gossip_sent_at(self.sc.faults, self.sc.seed, _robot_index(r), tick)
+            made = gossip_at(self.sc, _robot_index(r), tick)
             if made is not None and not (r in self.peers and made in self.peers[r].by_tick):
                 out.add(r)
         return out
@@ -326,6 +326,8 @@ class AgentCore:
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:
         behavior = self.sc.agent.behavior
+        if behavior == "recorded":
+            return 0.0, 0.0  # a played recording: the robot went where it went
         if behavior == "source_seek":
             fix = next((f for f in self.fixes.values() if f.ready), None)
             ap = (fix.x, fix.y, fix.var) if fix else None

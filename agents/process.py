@@ -21,7 +21,7 @@ from threadpoolctl import threadpool_limits
 
 from agents.checkpoint import Journal, load
 from agents.core import AgentCore
-from swarm.faults import sense_lost
+from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
@@ -130,7 +130,7 @@ class AgentLoop:
         if self.fetch is None or self.core.tick < 0 or first <= self.core.tick + 1:
             return  # the usual case, checked before any work: no gap
         sc, gap = self.core.sc, range(self.core.tick + 1, first)
-        want = sum(not sense_lost(sc.faults, sc.seed, self.core.index, t) for t in gap)
+        want = sum(not silent(sc, self.core.index, t) for t in gap)
         if want == 0:
             return
         healed: list[Sense] = []

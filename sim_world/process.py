@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 from threadpoolctl import threadpool_limits
 
-from sim_world.core import WorldParams, WorldState, initial_state, step
+from sim_world.core import WorldState
 from sim_world.journal import StateJournal, load_states
-from sim_world.wire import CommandBook, sense_messages, truth_message
-from swarm.faults import delivered_senses
+from sim_world.wire import CommandBook
+from sim_world.world import World
 from swarm.history import TRUTH, History, sense_history, truth_history
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
@@ -81,9 +81,11 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
     keys = KeySpace(sc.ns_name)
-    p = WorldParams.from_scenario(sc)
+    world = World(sc)
+    p = world.p
     resumed = load_states(opts.checkpoint, sc.restart.history_ticks + 1) if opts.checkpoint else []
-    state = resumed[-1] if resumed else initial_state(p)
+    resumed = [world.resume(st) for st in resumed]
+    state = resumed[-1] if resumed else world.initial()
     journal = StateJournal(opts.checkpoint) if opts.checkpoint else None
     resumed_at = state.tick if resumed else None
     inbox = Inbox(keys)
@@ -101,7 +103,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         # the senses and the truth
         history = sense_history(keys, sc.restart.history_ticks)
         truths = truth_history(keys, sc.restart.history_ticks)
-        refill(history, truths, resumed[:-1], p, sc)
+        refill(history, truths, resumed[:-1], world)
         if resumed:
             log.info("resumed from %s at tick %d", opts.checkpoint, state.tick)
         queryables = [session.declare_queryable(keys.all_history, history.on_query),
@@ -133,11 +135,11 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             if journal is not None:
                 journal.write(state)  # before anything of this tick leaves
             book.reset(tick, keep_latest=not lockstep)
-            truth_pl = encode(truth_message(state, p))
+            truth_pl = encode(world.truth(state))
             truths.add(TRUTH, tick, truth_pl)
             truth_pub.put(truth_pl)
-            senses = delivered_senses(sense_messages(state, p), sc, tick)
-            stats["senses_dropped"] += len(p.robot_ids) - len(senses)
+            senses = world.senses(state)
+            stats["senses_dropped"] += world.dropped(state.tick, len(senses))
             payloads = {m.robot: encode(m) for m in senses}
             for rid, pl in payloads.items():
                 history.add(rid, tick, pl)
@@ -179,7 +181,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                     stats["overruns"] += 1
                     next_t = time.monotonic()
             if tick < sc.ticks - 1:
-                state = step(state, book.cmds, p)
+                state = world.step(state, book.cmds)
             stats["ticks_completed"] = tick + 1
         stats["wall_s"] = round(time.monotonic() - t_run, 3)  # tick 0 to the last tick
         end_pub.put(encode(End(v=1, ticks_completed=stats["ticks_completed"])))
@@ -201,10 +203,10 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     return 0 if stats["ticks_completed"] == sc.ticks else 130
 
 
-def refill(history: History, truths: History, states: list[WorldState], p: WorldParams, sc: Scenario) -> None:
+def refill(history: History, truths: History, states: list[WorldState], world: World) -> None:
     """A restarted world's sense and truth histories, recomputed from the journaled states (both
     are pure functions of the state, faults of the seed): a later restart still finds them."""
     for st in states:
-        truths.add(TRUTH, st.tick, encode(truth_message(st, p)))
-        for m in delivered_senses(sense_messages(st, p), sc, st.tick):
+        truths.add(TRUTH, st.tick, encode(world.truth(st)))
+        for m in world.senses(st):
             history.add(m.robot, st.tick, encode(m))

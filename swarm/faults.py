@@ -9,10 +9,12 @@ reproducible as a clean one.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import numpy as np
 
 from swarm.messages import Sense
+from swarm.recordings import recorded_at
 from swarm.scenario import Faults, Scenario
 
 SENSE_STREAM = 101
@@ -31,13 +33,28 @@ def sense_lost(f: Faults, seed: int, robot: int, tick: int) -> bool:
     return _lost(seed, SENSE_STREAM, robot, tick, f.sense_drop)
 
 
-def gossip_sent_at(f: Faults, seed: int, robot: int, tick: int) -> int | None:
+def gossip_sent_at(f: Faults, seed: int, robot: int, tick: int,
+                   lost: Callable[[int], bool] | None = None) -> int | None:
     """The tick of the gossip robot ``robot`` publishes at ``tick`` (``tick - gossip_delay_ticks``),
-    or None: nothing that early, its sense of either tick lost, or that gossip dropped."""
+    or None: nothing that early, its sense of either tick lost (``lost(tick)``, default the fault
+    model's draw), or that gossip dropped."""
     made = tick - f.gossip_delay_ticks
-    if made < 0 or sense_lost(f, seed, robot, tick) or sense_lost(f, seed, robot, made):
+    lost = lost or (lambda t: sense_lost(f, seed, robot, t))
+    if made < 0 or lost(tick) or lost(made):
         return None
     return None if _lost(seed, GOSSIP_STREAM, robot, made, f.gossip_drop) else made
+
+
+def silent(sc: Scenario, robot: int, tick: int) -> bool:
+    """Whether robot ``robot`` has no sense in ``tick``: lost by the fault model, or a played
+    recording (``world.recording``) has no reading of it there. Nobody waits for what a silent
+    robot would have sent."""
+    return sense_lost(sc.faults, sc.seed, robot, tick) or not recorded_at(sc, f"r{robot}", tick)
+
+
+def gossip_at(sc: Scenario, robot: int, tick: int) -> int | None:
+    """:func:`gossip_sent_at` of a run, silent ticks included."""
+    return gossip_sent_at(sc.faults, sc.seed, robot, tick, lambda t: silent(sc, robot, t))
 
 
 def delivered_senses(senses: list[Sense], sc: Scenario, tick: int) -> list[Sense]:

@@ -29,7 +29,7 @@ import rerun as rr
 from threadpoolctl import threadpool_limits
 
 from swarm.errors import MessageError
-from swarm.faults import sense_lost
+from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
@@ -123,7 +123,7 @@ class Recorder:
         last = self.end.ticks_completed - 1
         # a robot whose last sense the fault model dropped never estimates the last tick
         return {r for r in alive_agents & set(self.sc.robots.ids) if (r, last) not in self.est_seen
-                and not sense_lost(self.sc.faults, self.sc.seed, int(r[1:]), last)}
+                and not silent(self.sc, int(r[1:]), last)}
 
     def close(self) -> None:
         self.view.close()

@@ -18,16 +18,25 @@ AP, the mean of that AP's readings. Pure: no zenoh, no rerun.
 from __future__ import annotations
 
 import csv
+import functools
+import logging
 import math
+import re
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from swarm.errors import DataFileError
+
+if TYPE_CHECKING:
+    from swarm.scenario import Scenario
+
+log = logging.getLogger("recording")
 
 Array = NDArray[np.float64]
 COLUMNS = ("t_s", "robot", "x_m", "y_m", "theta_rad", "ap", "rssi_dbm")
@@ -112,8 +121,6 @@ def tick_of(t: float, dt: float) -> int:
 
 def _natural(s: str) -> tuple[object, ...]:
     """``r2`` before ``r10``: digits compare as numbers."""
-    import re
-
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", s))
 
 
@@ -242,3 +249,73 @@ def _read_table(path: Path, headers: tuple[tuple[str, ...], ...]) -> dict[str, l
     if not out:
         raise DataFileError(f"{path}: expected at least one row, got none")
     return out
+
+
+# ----------------------------------------------------------------------------- runtime
+
+
+def runtime_ids(robots: Sequence[str]) -> dict[str, str]:
+    """Recording robot name -> runtime id ``rK`` (natural order of the names, as :attr:`Recording.robots`)."""
+    return {name: f"r{k}" for k, name in enumerate(robots)}
+
+
+@functools.lru_cache(maxsize=8)  # every process of a run, and its fault schedule, read it once
+def _cached(files: tuple[str, ...], dt: float) -> Recording:
+    return read_recording(list(files), dt)
+
+
+def load_recorded(sc: Scenario) -> Recording:
+    """The recording a resolved scenario names (``world.recording``)."""
+    rec = sc.world.recording
+    if rec is None:
+        raise DataFileError("world.recording: expected a recording, got none")
+    return _cached(tuple(rec.files), sc.dt)
+
+
+def recorded_scenario(sc: Scenario, base_dir: Path | None = None) -> Scenario:
+    """``sc`` with its ``world.recording`` applied: paths made absolute (from ``base_dir``), the
+    robots, APs (positions from ``aps`` when given) and ticks taken from the recording, and the
+    ``recorded`` behaviour (nobody steers a played recording)."""
+    from swarm.scenario import Scenario  # the schema imports this module lazily: no cycle
+
+    cfg = sc.world.recording
+    assert cfg is not None
+    base = base_dir or Path.cwd()
+
+    def absolute(p: str) -> str:
+        return str((base / p).resolve()) if not Path(p).is_absolute() else p
+
+    files = [absolute(f) for f in cfg.files]
+    starts = absolute(cfg.starts) if cfg.starts else None
+    aps_file = absolute(cfg.aps) if cfg.aps else None
+    rec = _cached(tuple(files), sc.dt)
+    for w in rec.warnings:
+        log.warning("recording: %s", w)
+    aps = read_aps(aps_file) if aps_file else {}
+    if starts:
+        missing = sorted(set(rec.robots) - set(read_starts(starts)), key=_natural)
+        if missing:
+            raise DataFileError(f"{starts}: expected a start for every robot of the recording, got none for {missing}")
+    data = sc.model_dump(mode="json", by_alias=True)
+    data["robots"] = {**data["robots"], "count": len(rec.robots), "start": "random"}
+    data["access_points"] = [{"id": a, "position": list(aps.get(a, (0.0, 0.0)))} for a in rec.ap_ids]
+    data["ticks"] = rec.ticks(sc.dt)
+    data["metrics"] = {**data["metrics"], "warmup_ticks": min(sc.metrics.warmup_ticks, data["ticks"] - 1)}
+    data["agent"] = {**data["agent"], "behavior": "recorded"}
+    data["world"] = {"recording": {"files": files, "starts": starts, "aps": aps_file}}
+    try:
+        return Scenario.model_validate(data)
+    except ValueError as exc:
+        raise DataFileError(f"world.recording: expected robots and APs a scenario can hold, got {exc}") from None
+
+
+@functools.lru_cache(maxsize=8)
+def _schedule(files: tuple[str, ...], dt: float) -> frozenset[tuple[str, int]]:
+    ids = runtime_ids(_cached(files, dt).robots)
+    return frozenset((ids[s.robot], s.tick) for s in _cached(files, dt).senses(dt))
+
+
+def recorded_at(sc: Scenario, robot: str, tick: int) -> bool:
+    """Whether runtime robot ``robot`` has a reading in ``tick`` (always, without a recording)."""
+    rec = sc.world.recording
+    return rec is None or (robot, tick) in _schedule(tuple(rec.files), sc.dt)

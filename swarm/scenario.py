@@ -153,7 +153,8 @@ class HGPConfig(_Frozen):
 
 
 class AgentConfig(_Frozen):
-    behavior: Literal["random_walk", "source_seek", "explore", "rendezvous"] = "random_walk"
+    # recorded: the robot cannot steer (a recording is played); set by ``world.recording``
+    behavior: Literal["random_walk", "source_seek", "explore", "rendezvous", "recorded"] = "random_walk"
     warmup_samples: Annotated[int, Field(ge=3)] = 10
     gp: GPConfig = GPConfig()
     hgp: HGPConfig = HGPConfig()
@@ -218,6 +219,21 @@ class Security(_Frozen):
     certs: str | None = None
 
 
+class RecordingConfig(_Frozen):
+    """A recording (SPEC section 6) played by the world instead of the simulation: its robots,
+    APs and length replace ``robots.count``, ``access_points`` and ``ticks``; ``starts`` and
+    ``aps`` (optional) are the ground truth the logger scores against. Relative paths are from
+    the scenario file's folder."""
+
+    files: Annotated[list[str], Field(min_length=1)]
+    starts: str | None = None
+    aps: str | None = None
+
+
+class WorldConfig(_Frozen):
+    recording: RecordingConfig | None = None
+
+
 class Scenario(_Frozen):
     name: Annotated[str, Field(pattern=r"^[a-z0-9_-]+$", min_length=1, max_length=64)]
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 7
@@ -238,6 +254,7 @@ class Scenario(_Frozen):
     faults: Faults = Faults()
     restart: Restart = Restart()
     security: Security = Security()
+    world: WorldConfig = WorldConfig()
 
     @model_validator(mode="before")
     @classmethod
@@ -383,8 +400,11 @@ def _format_errors(exc: ValidationError, lines: dict[tuple[str, ...], int]) -> l
     return out
 
 
-def parse_scenario(text: str, overrides: list[str] | None = None, source: str = "<string>") -> Scenario:
-    """Parse and validate a scenario from YAML text plus ``KEY=VALUE`` overrides."""
+def parse_scenario(text: str, overrides: list[str] | None = None, source: str = "<string>",
+                   base_dir: Path | None = None) -> Scenario:
+    """Parse and validate a scenario from YAML text plus ``KEY=VALUE`` overrides; a
+    ``world.recording`` is read (paths relative to ``base_dir``, default the working folder) and
+    gives the robots, the APs and the ticks."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -396,9 +416,14 @@ def parse_scenario(text: str, overrides: list[str] | None = None, source: str = 
     for assignment in overrides or []:
         apply_override(data, assignment)
     try:
-        return Scenario.model_validate(data)
+        sc = Scenario.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(_format_errors(exc, _yaml_lines(text))) from None
+    if sc.world.recording is not None:
+        from swarm.recordings import recorded_scenario  # only scenarios that name a recording read one
+
+        sc = recorded_scenario(sc, base_dir)
+    return sc
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
@@ -408,4 +433,4 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"scenario: expected a readable file, got {str(p)!r} ({exc.strerror})") from exc
-    return parse_scenario(text, overrides, source=str(p))
+    return parse_scenario(text, overrides, source=str(p), base_dir=p.resolve().parent)

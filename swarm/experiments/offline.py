@@ -16,9 +16,8 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 from agents.core import AgentCore
-from sim_world.core import WorldParams, initial_state, step
-from sim_world.wire import CommandBook, sense_messages, truth_message
-from swarm.faults import delivered_senses
+from sim_world.wire import CommandBook
+from sim_world.world import World
 from swarm.messages import Cmd, Estimate, Gossip, Sense, Truth, decode, encode
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
@@ -54,8 +53,9 @@ def simulate(sc: Scenario, out: Path | None = None, clock: ClockFactory | None =
 
 def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
               on_tick: Callable[[int, dict[str, AgentCore]], None] | None) -> OfflineRun:
-    p = WorldParams.from_scenario(sc)
-    state = initial_state(p)
+    world = World(sc)
+    p = world.p
+    state = world.initial()
     cores = {rid: AgentCore(rid, sc, clock=clock(rid) if clock else time.perf_counter) for rid in p.robot_ids}
     book = CommandBook(p)
     files = CsvSet(out) if out is not None else None
@@ -66,11 +66,11 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
     try:
         for tick in range(sc.ticks):
             book.reset(tick, keep_latest=False)
-            truth = decode(_wire(truth_message(state, p)), Truth)
+            truth = decode(_wire(world.truth(state)), Truth)
             truths.append(truth)
             gossips: list[bytes] = []
             sensed: list[str] = []
-            for s in delivered_senses(sense_messages(state, p), sc, tick):
+            for s in world.senses(state):
                 sense = decode(_wire(s), Sense)
                 if files:
                     files.sense(sense)
@@ -100,7 +100,7 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
             if on_tick is not None:
                 on_tick(tick, cores)
             if tick < sc.ticks - 1:
-                state = step(state, book.cmds, p)
+                state = world.step(state, book.cmds)
     finally:
         for core in cores.values():
             core.close()

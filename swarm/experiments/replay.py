@@ -19,45 +19,30 @@ import math
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from agents.core import AgentCore, finite_fix
 from agents.relative import FrameView, locate_neighbors
 from swarm.errors import DataFileError
 from swarm.evaluation import CHI2_95_2D
+from swarm.experiments.offline import simulate
 from swarm.frames import to_frame
-from swarm.messages import Pose, Sense
-from swarm.recordings import Recording, TickSense, read_aps, read_recording, read_starts
+from swarm.recordings import load_recorded, read_aps, read_starts, recorded_scenario, runtime_ids
 from swarm.scenario import Scenario, load_scenario, parse_scenario
 
 Start = tuple[float, float, float]
 
 
-def runtime_ids(rec: Recording) -> dict[str, str]:
-    """Recording robot name -> runtime id ``rK`` (natural order of the names)."""
-    return {name: f"r{k}" for k, name in enumerate(rec.robots)}
-
-
-def recording_scenario(rec: Recording, base: Scenario) -> Scenario:
-    """``base`` with the recording's robots, APs and length (the AP positions are unknown: the
-    agents never read them)."""
+def replay_scenario(files: list[Path], base: Scenario, starts: Path | None = None,
+                    aps: Path | None = None) -> Scenario:
+    """``base`` playing the recording ``files`` (``world.recording``)."""
     data = base.model_dump(mode="json", by_alias=True)
-    data["robots"] = {**data["robots"], "count": len(rec.robots), "start": "random"}
-    data["access_points"] = [{"id": ap, "position": [0.0, 0.0]} for ap in rec.ap_ids]
-    data["ticks"] = rec.ticks(base.dt)
-    return Scenario.model_validate(data)
-
-
-def sense_message(ts: TickSense, rid: str) -> Sense:
-    """A recorded tick as the world's ``sense``; without a compass the start frames share the
-    common axes, so the heading in the common reference is the odometry heading."""
-    x, y, th = ts.pose
-    compass = ts.compass if ts.compass is not None else th
-    return Sense(v=1, robot=rid, tick=ts.tick, t=ts.t, odom=Pose(x=x, y=y, theta=th), compass=compass,
-                 rssi=dict(ts.rssi))
+    data["world"] = {"recording": {"files": [str(f) for f in files], "starts": str(starts) if starts else None,
+                                   "aps": str(aps) if aps else None}}
+    return recorded_scenario(Scenario.model_validate(data))
 
 
 @dataclass(frozen=True)
@@ -71,40 +56,20 @@ def _cov3(c: np.ndarray) -> list[float]:
     return [float(c[0, 0]), float(c[0, 1]), float(c[1, 1])]
 
 
-def replay(rec: Recording, sc: Scenario) -> ReplayResult:
-    """Every robot's agent core over the recording, in lockstep, in this process."""
-    with threadpool_limits(1):  # as every agent process
-        return _replay(rec, recording_scenario(rec, sc))
+def replay(sc: Scenario) -> ReplayResult:
+    """The in-process lockstep run of a recorded scenario (:func:`swarm.experiments.offline.simulate`,
+    the same loop as a simulated run), then every robot's final estimates."""
+    final: dict[str, AgentCore] = {}
+
+    def keep(tick: int, cores: dict[str, AgentCore]) -> None:
+        final.update(cores)
+
+    simulate(sc, on_tick=keep)
+    rec = load_recorded(sc)
+    return _result(runtime_ids(rec.robots), final)
 
 
-def _replay(rec: Recording, sc: Scenario) -> ReplayResult:
-    ids = runtime_ids(rec)
-    cores = {rid: AgentCore(rid, sc) for rid in ids.values()}
-    by_tick: dict[int, list[TickSense]] = {}
-    for ts in rec.senses(sc.dt):
-        by_tick.setdefault(ts.tick, []).append(ts)
-    try:
-        for tick in sorted(by_tick):
-            gossip = []
-            for ts in by_tick[tick]:
-                core = cores[ids[ts.robot]]
-                core.on_sense(sense_message(ts, ids[ts.robot]))
-                out = core.outgoing(tick)
-                if out is not None:
-                    gossip.append(out)
-            for g in gossip:
-                for rid, core in cores.items():
-                    if rid != g.robot:
-                        core.on_gossip(g)
-            for ts in by_tick[tick]:
-                cores[ids[ts.robot]].finish(tick)
-        return _result(rec, ids, cores)
-    finally:
-        for core in cores.values():
-            core.close()
-
-
-def _result(rec: Recording, ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
+def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
     robots: dict[str, dict[str, Any]] = {}
     views: dict[str, FrameView] = {}
     headings: dict[str, float] = {}
@@ -214,10 +179,10 @@ def main(args: argparse.Namespace) -> int:
                             "got none")
     starts = read_starts(truth_file) if truth_file else None  # bad truth files exit 2 before any work
     aps = read_aps(args.aps) if args.aps else None
-    rec = read_recording(args.files, dt=sc.dt)
-    for w in rec.warnings:
+    sc = replay_scenario(list(args.files), sc)
+    for w in load_recorded(sc).warnings:
         print(f"warning: {w}", file=sys.stderr)
-    res = replay(rec, sc)
+    res = replay(sc)
     out = report(res, starts, aps)
     if args.json:
         print(json.dumps(out))
