@@ -66,6 +66,9 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
     robots = sc.robots.ids
     start = {rid: truth[(0, rid)] for rid in robots if (0, rid) in truth}
     ticks_done = 1 + max((t for t, _ in truth), default=-1)
+    if sc.world.recording is not None and (run / "sense.csv").exists():
+        # a played recording without starts has no truth: the last tick is its last reading's
+        ticks_done = max(ticks_done, 1 + max((int(r["tick"]) for r in _read(run / "sense.csv")), default=-1))
     est: dict[tuple[int, str, str], dict[str, str]] = {}
     for r in _read(run / "estimates.csv"):
         est[(int(r["tick"]), r["observer"], r["target"])] = r
@@ -91,7 +94,8 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
                 per_obs[i].append(err)
                 if t >= final_from:
                     errs_final.append(err)
-    ap_pos = {ap.id: ap.position for ap in sc.access_points}
+    known = sc.world.recording is None or sc.world.recording.aps is not None  # a recording may not know them
+    ap_pos = {ap.id: ap.position for ap in sc.access_points} if known else {}
     last_ap: dict[tuple[str, str], tuple[int, float, float]] = {}
     ap_in: list[bool | None] = []
     for r in _read(run / "ap_estimates.csv"):
