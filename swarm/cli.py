@@ -78,14 +78,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a restarted logger: add to the CSV files already in --out (a fresh recording part)")
     b = sub.add_parser("bench", help="benchmarks and paper reproduction")
     b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "load",
-                                          "all"])
+                                          "real", "all"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--trials", type=int)
     b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")
-    b.add_argument("--scenarios", default="paper_3robots,realistic,three_aps",
-                   help="accuracy: comma-separated scenario names from scenarios/")
-    b.add_argument("--variants", default="ours,paper,path_loss",
-                   help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle)")
+    b.add_argument("--scenarios", default=None,
+                   help="accuracy: comma-separated scenario names from scenarios/ (default paper_3robots,realistic,"
+                        "three_aps); real: datasets (default ble-tracks,hgprl-lab)")
+    b.add_argument("--variants", default=None,
+                   help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle); "
+                        "real: of ours,paper,paper_wide,path_loss (default all)")
     b.add_argument("--out", type=Path, default=Path("results"))
     ce = sub.add_parser("certs", help="a CA and per-node certificates for mutual TLS")
     cs = ce.add_subparsers(dest="certs_command", required=True, parser_class=_Parser)

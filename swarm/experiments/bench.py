@@ -113,11 +113,27 @@ def _header(exp: str, seeds: list[int], extra: str = "") -> str:
             f"Errors are Euclidean (the paper's code reports per-coordinate RMS = Euclidean / sqrt 2).{extra}")
 
 
+DEFAULT_SCENARIOS = {"accuracy": "paper_3robots,realistic,three_aps", "real": "ble-tracks,hgprl-lab"}
+DEFAULT_VARIANTS = {"real": "ours,paper,paper_wide,path_loss"}
+
+
 def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = None,
-                   scenarios: str = "paper_3robots", variants: str = "ours,paper,path_loss") -> None:
+                   scenarios: str | None = None, variants: str | None = None) -> None:
     from swarm.experiments import bench_report as rep
     from swarm.experiments import bench_runs
 
+    scenarios = scenarios or DEFAULT_SCENARIOS.get(exp, "paper_3robots")
+    variants = variants or DEFAULT_VARIANTS.get(exp, "ours,paper,path_loss")
+    if exp == "real":
+        from swarm.experiments import bench_real
+
+        names = [n.strip() for n in scenarios.split(",") if n.strip()]
+        chosen = [v.strip() for v in variants.split(",") if v.strip()]
+        bench_real.report(bench_real.run(out / "real", names, chosen), out / "real", (
+            "`swarm bench real` (real recordings, SPEC section 6): each (dataset, variant) is one "
+            "`swarm replay --json` of every robot at once, the channel shared as in a live run. Errors "
+            "are Euclidean."))
+        return
     seeds = list(range(1, (trials or DEFAULT_TRIALS[exp]) + 1))
     folder = out / exp
     if exp == "ap":
@@ -186,5 +202,5 @@ def main(args: argparse.Namespace) -> int:
     exps = ["ap", "relative", "scalability", "rendezvous"] if args.experiment == "all" else [args.experiment]
     for exp in exps:
         run_experiment(exp, args.trials, args.out, getattr(args, "ticks", None),
-                       getattr(args, "scenarios", "paper_3robots"), getattr(args, "variants", "ours,paper,path_loss"))
+                       getattr(args, "scenarios", None), getattr(args, "variants", None))
     return 0
