@@ -8,7 +8,9 @@ that samples are taken close to the source, where the path-loss curve is most in
 ``explore`` (beyond the paper): goals chosen by :mod:`agents.explore` to shrink the AP posterior
 most; this function only follows them and says when a new one is wanted.
 ``rendezvous`` (paper Sec. VI): toward the mean of the neighbours' HGP-RL estimated positions and
-its own; stops once every neighbour is within ``tolerance``.
+its own; stops only once every neighbour's 95 % region is within the meeting tolerance (a belief
+that the others are near is not enough: while their estimates say near but their ellipses are
+wide, the agent explores to sharpen them).
 """
 
 from __future__ import annotations
@@ -108,16 +110,33 @@ def explore(st: WalkState, pose: tuple[float, float, float], lim: MotionLimits,
     return st, lin, ang, need or st.age >= EXPLORE_REPLAN_TICKS
 
 
+MEET_TOLERANCE_M = 0.5  # robots have met when every neighbour's 95 % region lies within this of the robot
+CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square, 2 degrees of freedom
+
+
+def meeting(neighbors: list[tuple[float, float, np.ndarray]], tolerance: float = MEET_TOLERANCE_M) -> str:
+    """``far`` (a neighbour's estimate is beyond ``tolerance``), ``met`` (every neighbour's 95 %
+    ellipse lies within ``tolerance`` of the robot: its major semi-axis added to its distance) or
+    ``unsure`` (the estimates say near, their uncertainty does not)."""
+    far, sure = False, True
+    for x, y, cov in neighbors:
+        d = math.hypot(x, y)
+        far |= d >= tolerance
+        sure &= d + math.sqrt(CHI2_95_2D * float(np.linalg.eigvalsh(cov)[-1])) <= tolerance
+    return "far" if far else ("met" if sure else "unsure")
+
+
 def rendezvous(st: WalkState, pose: tuple[float, float, float], rng: np.random.Generator,
-               lim: MotionLimits, neighbors: list[tuple[float, float]],
-               tolerance: float = 0.25) -> tuple[WalkState, float, float]:
+               lim: MotionLimits, neighbors: list[tuple[float, float, np.ndarray]],
+               tolerance: float = MEET_TOLERANCE_M) -> tuple[WalkState, float, float]:
+    """Toward the mean of the neighbours' estimates and the own position; stop only when
+    :func:`meeting` says ``met`` (a caller explores while it says ``unsure``). Neighbours are
+    ``(x, y, 2x2 covariance)`` relative to the robot."""
     if not neighbors:
         return random_walk(st, pose, rng, lim, reach=0.5)
-    pts = np.array([*neighbors, pose[:2]])
-    center = pts.mean(0)
-    spread = float(np.max(np.hypot(*(pts[:-1] - np.array(pose[:2])).T)))
-    if spread < tolerance:
+    if meeting(neighbors, tolerance) == "met":
         return replace(st, converged=True), 0.0, 0.0
-    goal = (float(center[0]), float(center[1]))
-    lin, ang = go_to(pose, goal, replace(lim, goal_tolerance=tolerance / 3))
+    pts = np.array([*[(pose[0] + x, pose[1] + y) for x, y, _ in neighbors], pose[:2]])
+    goal = tuple(float(v) for v in pts.mean(0))
+    lin, ang = go_to(pose, goal, replace(lim, goal_tolerance=tolerance / 6))
     return replace(st, goal=goal, converged=False), lin, ang

@@ -15,21 +15,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.alignment import CELL_M, Alignment, CellMap, alignment, cell_map
 from agents.ap_posterior import BASE_PRIOR, Gaussian2
-from agents.behaviors import MotionLimits, WalkState, explore, random_walk, rendezvous, source_seek
+from agents.behaviors import MotionLimits, WalkState, explore, meeting, random_walk, rendezvous, source_seek
 from agents.channel import fused_prior
 from agents.checkpoint import Checkpoint, Journal
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
-from agents.relative import FrameView, RelativeFix, locate_neighbors
-from swarm.faults import gossip_at
+from agents.relative import FrameView, RelativeFix, locate_neighbors, rot
+from swarm.faults import gossip_at, silent
 from swarm.messages import (
     ApEstimate,
     ChannelSummary,
     Cmd,
     Estimate,
     Gossip,
+    MapSummary,
     Neighbor,
     Pose,
     Sense,
@@ -44,6 +46,10 @@ CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to sum
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
+MAP_LAG_TICKS = 3  # lockstep: a map summary published at tick t is used from tick t + 3 (deterministic)
+MAP_CELL_BYTES = 16  # JSON bytes of a map cell's position, plus MAP_AP_BYTES per AP
+MAP_AP_BYTES = 12
+MAP_KEEP = 4  # map summaries kept per peer
 
 
 @dataclass
@@ -123,6 +129,15 @@ class AgentCore:
         self.recovered = 0  # samples fetched from the world's history after a restart
         self.gossip_dropped = 0  # gossip the fault model (faults.gossip_drop) did not send
         self.journal: Journal | None = None  # the checkpoint, when the process keeps one
+        al = scenario.agent.alignment
+        self.map_every = max(1, math.ceil(al.period_s / scenario.dt))  # ticks between map summaries
+        n_aps = len(scenario.access_points)
+        self.map_cells_max = max(1, int(al.bytes_per_s * al.period_s / (MAP_CELL_BYTES + MAP_AP_BYTES * n_aps)))
+        self.own_map: CellMap | None = None  # as last published (peers align against this one)
+        self.own_map_tick = -1
+        self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
+        self._aligned: dict[str, tuple[int, int, Alignment | None]] = {}  # peer -> (its map tick, own, grid)
+        self.map_bytes = 0
 
     # ---------------------------------------------------------------- sensing
     def on_sense(self, s: Sense) -> Gossip | None:
@@ -244,6 +259,79 @@ class AgentCore:
                 own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info)))))
         return fused_prior(own) if own else BASE_PRIOR
 
+    # ---------------------------------------------------------------- map summaries
+    def map_due(self, robot_index: int, tick: int) -> bool:
+        """Whether robot ``robot_index`` publishes a map summary at ``tick`` (if it senses then)."""
+        return self.sc.agent.alignment.enabled and (tick + robot_index) % self.map_every == 0
+
+    def map_message(self, tick: int) -> MapSummary | None:
+        """This tick's map summary to publish (after :meth:`on_sense`), or None when not due. The
+        cells with the most readings are kept, up to the byte budget."""
+        if not self.map_due(self.index, tick) or tick != self.tick:
+            return None
+        cm = cell_map({a: self.estimator.samples_of(a) for a in self.estimator.ap_ids})
+        if cm.cells > self.map_cells_max:
+            keep = np.sort(np.argsort(-cm.N.sum(1), kind="stable")[: self.map_cells_max])
+            cm = CellMap(cm.aps, cm.P[keep], cm.M[keep], cm.N[keep])
+        self.own_map, self.own_map_tick = cm, tick
+        return MapSummary(v=1, robot=self.robot, tick=tick, cell_m=CELL_M, aps=list(cm.aps),
+                          x=[round(float(v), 3) for v in cm.P[:, 0]], y=[round(float(v), 3) for v in cm.P[:, 1]],
+                          m=[[None if not math.isfinite(v) else round(float(v), 1) for v in row] for row in cm.M],
+                          n=[[round(float(v), 2) for v in row] for row in cm.N])
+
+    def on_map(self, m: MapSummary) -> None:
+        """Keep a peer's map summaries in tick order (the newest few: lockstep picks by tick)."""
+        if m.robot == self.robot:
+            return
+        a = len(m.aps)
+        M = np.array([[np.nan if v is None else v for v in row] for row in m.m], float).reshape(-1, a)
+        cm = CellMap(tuple(m.aps), np.column_stack([m.x, m.y]).reshape(-1, 2), M, np.array(m.n, float).reshape(-1, a))
+        maps = self.peer_maps.setdefault(m.robot, [])
+        if any(t == m.tick for t, _ in maps):
+            return  # a re-send
+        maps.append((m.tick, cm))
+        maps.sort(key=lambda v: v[0])
+        del maps[:-MAP_KEEP]
+
+    def _map_tick_for(self, robot_index: int, tick: int) -> int | None:
+        """The tick of the newest map summary robot ``robot_index`` published that tick ``tick``
+        may use (lockstep: at least MAP_LAG_TICKS old), None: none yet."""
+        last = tick - MAP_LAG_TICKS
+        if not self.sc.agent.alignment.enabled or last < 0:
+            return None
+        d = last - (last + robot_index) % self.map_every
+        while d >= 0 and silent(self.sc, robot_index, d):
+            d -= self.map_every
+        return d if d >= 0 else None
+
+    def _peer_map(self, rid: str, tick: int) -> tuple[int, CellMap] | None:
+        maps = self.peer_maps.get(rid, [])
+        if not self.lockstep:
+            return maps[-1] if maps else None
+        want = self._map_tick_for(_robot_index(rid), tick)
+        return next(((t, m) for t, m in maps if t == want), None)
+
+    def _align(self, rid: str, fix: RelativeFix, g: Gossip, tick: int) -> RelativeFix:
+        """``fix`` times the maps' evidence about the peer's frame offset (its start in this
+        robot's frame): Eq. 11's offset is ``p - R p_j``; the offset's posterior moves the fix."""
+        peer = self._peer_map(rid, tick)
+        if peer is None or self.own_map is None:
+            return fix
+        R = rot(g.frame_heading - self.heading.mean)
+        pj = R @ np.array([g.pose.x, g.pose.y])
+        mean = np.array(fix.position) - pj
+        cov = np.array(fix.cov)
+        hit = self._aligned.get(rid)
+        if hit is None or hit[:2] != (peer[0], self.own_map_tick) or (hit[2] is not None and not hit[2].covers(mean)):
+            hit = (peer[0], self.own_map_tick, alignment(self.own_map, peer[1], mean, cov, R))
+            self._aligned[rid] = hit
+        grid = hit[2]
+        if grid is None:
+            return fix
+        m, c = grid.posterior(mean, cov)
+        return RelativeFix((float(m[0] + pj[0]), float(m[1] + pj[1])),
+                           ((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))), fix.aps_used)
+
     # ---------------------------------------------------------------- peers
     def on_gossip(self, g: Gossip) -> bool:
         """Keep the newest gossip per peer by ``seq``; duplicates and old ones are ignored."""
@@ -277,6 +365,9 @@ class AgentCore:
             made = gossip_at(self.sc, _robot_index(r), tick)
             if made is not None and not (r in self.peers and made in self.peers[r].by_tick):
                 out.add(r)
+            mt = self._map_tick_for(_robot_index(r), tick)
+            if mt is not None and not any(t == mt for t, _ in self.peer_maps.get(r, [])):
+                out.add(r)  # the map summary this tick aligns with
         return out
 
     def _peer_gossip(self, tick: int, peer: PeerState) -> Gossip | None:
@@ -299,6 +390,7 @@ class AgentCore:
         views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
                                 (g.pose.x, g.pose.y), g.frame_heading) for rid, g in gossip.items()}
         fixes = locate_neighbors(me, views) if me.ap else {}
+        fixes = {rid: self._align(rid, f, gossip[rid], tick) for rid, f in fixes.items()}
         # built without re-validation (N-1 of them every tick): Eq. 11 of validated, finite inputs
         # is finite, and a non-finite result is dropped here rather than sent
         neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1],
@@ -338,8 +430,12 @@ class AgentCore:
             # that drive toward such estimates meet in the wrong place and stop there
             lin, ang = self._explore()
         elif behavior == "rendezvous":
-            pts = [(n.x, n.y) for n in neighbors.values()]
-            self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, pts)
+            # neighbours relative to this robot (estimates are in its own frame, as its pose)
+            rel = [(n.x - self.pose[0], n.y - self.pose[1], np.array(n.cov)) for n in neighbors.values()]
+            if rel and meeting(rel) == "unsure":
+                lin, ang = self._explore()  # the others seem near, but who knows: sharpen the estimates
+            else:
+                self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, rel)
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
         return lin, ang

@@ -301,6 +301,14 @@ class RobotEstimator:
         """The kernel hyperparameters in use per AP (bayes), for the checkpoint."""
         return {ap: fit.hyper for ap, fit in self.bayes.items()}
 
+    def samples_of(self, ap: str) -> tuple[Array, Array, Array]:
+        """``(X, y, weight)`` of the samples kept for ``ap`` (a merged sample weighs what it merged)."""
+        if self.is_bayes:
+            ss = self.sample_sets[ap]
+            return ss.X, ss.y, ss.w
+        gp = self.gps[ap]
+        return gp.X, gp.y, np.ones(gp.n)
+
     def positions(self, ap: str) -> Array:
         """The positions of the samples kept for ``ap`` (merged ones included)."""
         return self.sample_sets[ap].X if self.is_bayes else self.gps[ap].X

@@ -90,7 +90,8 @@ class AgentLoop:
         self.cpu_at_first_sense: float | None = None  # start-up (imports, session) excluded
         self.main_cpu_at_first_sense = 0.0
         self.cpu = CpuParts()
-        self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "deadline_misses": 0, "ticks": 0}
+        self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "map_bytes": 0, "map_count": 0,
+                      "deadline_misses": 0, "ticks": 0}
 
     def put(self, name: str, msg: object) -> int:
         self.cpu.mark(None)
@@ -113,6 +114,8 @@ class AgentLoop:
         for c, m in msgs:
             if c == "gossip":
                 self.core.on_gossip(m)  # type: ignore[arg-type]
+            elif c == "map":
+                self.core.on_map(m)  # type: ignore[arg-type]
         self.cpu.mark("gossip_in")
         if not self.core.lockstep and len(senses) > 1:
             senses.sort(key=lambda m: m.tick)  # type: ignore[attr-defined]
@@ -154,6 +157,10 @@ class AgentLoop:
         self.cpu.mark("sense")
         if gossip is None:
             return
+        summary = self.core.map_message(msg.tick)  # before the gossip: peers use it MAP_LAG_TICKS later
+        if summary is not None:
+            self.stats["map_bytes"] += self.put("map", summary)
+            self.stats["map_count"] += 1
         out = self.core.outgoing(msg.tick)  # faults and the real-time budget decide what goes out
         size = self.put("gossip", out) if out is not None else 0
         if out is not None and out.seq > self.last_counted_seq:
@@ -209,7 +216,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     with open_session(ep) as session:
         pubs = {"gossip": declare_pub(session, keys.gossip(robot)),
                 "estimate": declare_pub(session, keys.estimate(robot)),
-                "cmd": declare_pub(session, keys.cmd(robot))}
+                "cmd": declare_pub(session, keys.cmd(robot)),
+                "map": declare_pub(session, keys.map(robot))}
         estimates = estimate_history(keys, robot, sc.restart.history_ticks)
         loop = AgentLoop(core, pubs, opts, viz, estimates,
                          lambda since: fetch_senses(inbox, session, keys, robot, since))
@@ -217,9 +225,11 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
         subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
                 declare_pulled(session, keys.all_gossip, remote_only=True),
-                session.declare_subscriber(keys.end, inbox.callback("end"))]
+                session.declare_subscriber(keys.end, inbox.callback("end")),
+                declare_pulled(session, keys.all_maps, remote_only=True)]
         # real time uses each peer's newest gossip only: older queued ones are not even decoded
         inbox.pull("gossip", subs[1], latest_only=not core.lockstep)
+        inbox.pull("map", subs[3])
         alive = Liveliness(session, keys)
         if restarted:  # what the world published while this robot's agent was down
             recover(core, inbox, session, keys, robot)

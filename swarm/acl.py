@@ -60,7 +60,7 @@ def _node(name: str, puts: list[str], hears: list[str], token: str, keys: KeySpa
         _rule(f"{name}-alive-out", LIVELINESS_OUT, ["egress"], [keys.alive_all()]),
     ]
     if puts:
-        wanted = [*puts, keys.all_gossip, keys.all_estimates, keys.all_cmds]
+        wanted = [*puts, keys.all_gossip, keys.all_maps, keys.all_estimates, keys.all_cmds]
         rules += [_rule(f"{name}-put", ["put"], ["ingress"], puts),
                   _rule(f"{name}-put-interest", ["declare_subscriber"], ["egress"], wanted)]
     if hears:
@@ -91,8 +91,8 @@ def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
         common_name("monitor", NODE_IDS["monitor"]): ([keys.all_status], [], ()),
     }
     for rid in robots:
-        nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], [keys.sense(rid), keys.all_gossip, keys.end],
-                                            keys.alive("agent", rid))
+        hears = [keys.sense(rid), keys.all_gossip, keys.all_maps, keys.end]
+        nodes[common_name("agent", rid)] = ([f"{ns}/agent/{rid}/**"], hears, keys.alive("agent", rid))
         # a restarted agent fetches its missed senses
         # a restarted logger asks every agent at once for its estimates
         queries[common_name("agent", rid)] = ([keys.history(rid)],

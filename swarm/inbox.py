@@ -17,7 +17,7 @@ from typing import Any
 
 from swarm.errors import MessageError
 from swarm.keys import KeySpace
-from swarm.messages import Cmd, End, Estimate, Gossip, Message, Sense, Truth, decode
+from swarm.messages import Cmd, End, Estimate, Gossip, MapSummary, Message, Sense, Truth, decode
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +29,7 @@ CHANNELS: dict[str, tuple[type, str | None]] = {
     "gossip": (Gossip, "gossip"),
     "estimate": (Estimate, "estimate"),
     "end": (End, None),
+    "map": (MapSummary, "map"),
 }
 
 

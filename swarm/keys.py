@@ -53,6 +53,14 @@ class KeySpace:
     def gossip(self, robot: str) -> str:
         return f"{self.ns}/agent/{robot}/gossip"
 
+    def map(self, robot: str) -> str:
+        """An agent's RSSI map summary (cooperative map alignment, README)."""
+        return f"{self.ns}/agent/{robot}/map"
+
+    @property
+    def all_maps(self) -> str:
+        return f"{self.ns}/agent/*/map"
+
     def estimate(self, robot: str) -> str:
         return f"{self.ns}/agent/{robot}/estimate"
 

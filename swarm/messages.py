@@ -153,6 +153,36 @@ class Estimate(Versioned):
         return self
 
 
+MAX_MAP_CELLS = 4000
+
+
+class MapSummary(Versioned):
+    """A robot's RSSI map summary in its own frame (cooperative map alignment, README): per cell
+    its position ``x``, ``y``, and per AP of ``aps`` the mean RSSI ``m`` (null: not heard there)
+    and the readings behind it ``n``."""
+
+    robot: RobotId
+    tick: Tick
+    cell_m: Annotated[float, Field(gt=0.0, le=100.0, allow_inf_nan=False)]
+    aps: Annotated[list[ApId], Field(max_length=64)]
+    x: Annotated[list[Finite], Field(max_length=MAX_MAP_CELLS)]
+    y: Annotated[list[Finite], Field(max_length=MAX_MAP_CELLS)]
+    m: Annotated[list[list[Finite | None]], Field(max_length=MAX_MAP_CELLS)]
+    n: Annotated[list[list[NonNeg]], Field(max_length=MAX_MAP_CELLS)]
+
+    @model_validator(mode="after")
+    def _shape(self) -> MapSummary:
+        k, a = len(self.x), len(self.aps)
+        if len(self.y) != k or len(self.m) != k or len(self.n) != k:
+            lengths = [len(self.x), len(self.y), len(self.m), len(self.n)]
+            raise ValueError(f"cells: expected x, y, m, n of one length, got {lengths}")
+        if any(len(r) != a for r in self.m) or any(len(r) != a for r in self.n):
+            raise ValueError(f"m, n: expected {a} values per cell (one per AP), got another count")
+        if len(set(self.aps)) != a:
+            raise ValueError(f"aps: expected unique ids, got {self.aps}")
+        return self
+
+
 class End(Versioned):
     """The world's end-of-run mark (``NS/world/end``): published after the last tick's truth and
     senses, so a subscriber that has it has everything the world sent before it."""
@@ -160,8 +190,8 @@ class End(Versioned):
     ticks_completed: Annotated[int, Field(ge=0, lt=2**53)]
 
 
-Message = Sense | Truth | Cmd | Gossip | Estimate | End
-M = TypeVar("M", Sense, Truth, Cmd, Gossip, Estimate, End)
+Message = Sense | Truth | Cmd | Gossip | Estimate | End | MapSummary
+M = TypeVar("M", Sense, Truth, Cmd, Gossip, Estimate, End, MapSummary)
 
 _KIND: dict[str, type[_Msg]] = {
     "sense": Sense,
@@ -170,6 +200,7 @@ _KIND: dict[str, type[_Msg]] = {
     "gossip": Gossip,
     "estimate": Estimate,
     "end": End,
+    "map": MapSummary,
 }
 
 

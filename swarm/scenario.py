@@ -152,12 +152,23 @@ class HGPConfig(_Frozen):
         return self
 
 
+class AlignmentConfig(_Frozen):
+    """Cooperative map alignment (README): each agent publishes its RSSI map summary every
+    ``period_s`` seconds of run time (longer if it would exceed ``bytes_per_s``), and multiplies
+    the maps' evidence about a peer's frame offset with the Eq. 11 Gaussian."""
+
+    enabled: bool = True
+    period_s: PositiveFloat = 5.0
+    bytes_per_s: PositiveFloat = 4000.0
+
+
 class AgentConfig(_Frozen):
     # recorded: the robot cannot steer (a recording is played); set by ``world.recording``
     behavior: Literal["random_walk", "source_seek", "explore", "rendezvous", "recorded"] = "random_walk"
     warmup_samples: Annotated[int, Field(ge=3)] = 10
     gp: GPConfig = GPConfig()
     hgp: HGPConfig = HGPConfig()
+    alignment: AlignmentConfig = AlignmentConfig()
 
 
 class Metrics(_Frozen):

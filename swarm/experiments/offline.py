@@ -18,7 +18,7 @@ from threadpoolctl import threadpool_limits
 from agents.core import AgentCore
 from sim_world.wire import CommandBook
 from sim_world.world import World
-from swarm.messages import Cmd, Estimate, Gossip, Sense, Truth, decode, encode
+from swarm.messages import Cmd, Estimate, Gossip, MapSummary, Sense, Truth, decode, encode
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 
@@ -36,7 +36,7 @@ class OfflineRun:
     rejected_cmds: int
 
 
-def _wire(msg: Sense | Gossip | Estimate | Cmd | Truth) -> bytes:
+def _wire(msg: Sense | Gossip | Estimate | Cmd | Truth | MapSummary) -> bytes:
     return encode(msg)
 
 
@@ -69,6 +69,7 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
             truth = decode(_wire(world.truth(state)), Truth)
             truths.append(truth)
             gossips: list[bytes] = []
+            maps: list[bytes] = []
             sensed: list[str] = []
             for s in world.senses(state):
                 sense = decode(_wire(s), Sense)
@@ -76,10 +77,18 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
                     files.sense(sense)
                 cores[sense.robot].on_sense(sense)
                 sensed.append(sense.robot)
+                m = cores[sense.robot].map_message(tick)
+                if m is not None:
+                    maps.append(_wire(m))
                 out = cores[sense.robot].outgoing(tick)  # what the agent publishes (faults applied)
                 if out is not None:
                     gossips.append(_wire(out))
             gossip_bytes += [len(g) for g in gossips]
+            for raw in maps:
+                mm = decode(raw, MapSummary)
+                for rid, core in cores.items():
+                    if rid != mm.robot:
+                        core.on_map(mm)
             for raw in gossips:
                 g = decode(raw, Gossip)
                 for rid, core in cores.items():

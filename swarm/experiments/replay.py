@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from agents.alignment import CellMap, alignment, cell_map
 from agents.core import AgentCore, finite_fix
-from agents.relative import FrameView, locate_neighbors
+from agents.relative import FrameView, RelativeFix, locate_neighbors, rot
 from swarm.errors import DataFileError
 from swarm.evaluation import CHI2_95_2D
 from swarm.experiments.offline import simulate
@@ -50,6 +51,17 @@ class ReplayResult:
     robots: dict[str, dict[str, Any]]  # SPEC's "robots"
     relative: dict[str, dict[str, dict[str, Any]]]  # SPEC's "relative"
     frame_headings: dict[str, float]
+
+
+def _aligned(fix: RelativeFix, own: CellMap, peer: CellMap, R: np.ndarray) -> RelativeFix:
+    """A start-to-start Eq. 11 fix times the final maps' evidence (cooperative map alignment)."""
+    cov = np.array(fix.cov)
+    grid = alignment(own, peer, np.array(fix.position), cov, R)
+    if grid is None:
+        return fix
+    m, c = grid.posterior(np.array(fix.position), cov)
+    return RelativeFix((float(m[0]), float(m[1])), ((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))),
+                       fix.aps_used)
 
 
 def _cov3(c: np.ndarray) -> list[float]:
@@ -83,9 +95,14 @@ def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
                                 core.heading.mean, core.heading.var)
         headings[name] = core.heading.mean
     relative: dict[str, dict[str, dict[str, Any]]] = {}
+    maps = {name: cell_map({a: cores[rid].estimator.samples_of(a) for a in cores[rid].estimator.ap_ids})
+            for name, rid in ids.items()}
+    aligned = next(iter(cores.values())).sc.agent.alignment.enabled
     for i, me in views.items():
         peers = {j: v for j, v in views.items() if j != i}
         fixes = locate_neighbors(me, peers) if me.ap else {}
+        if aligned:
+            fixes = {j: _aligned(f, maps[i], maps[j], rot(headings[j] - headings[i])) for j, f in fixes.items()}
         relative[i] = {j: {"x": f.position[0], "y": f.position[1],
                            "cov": [f.cov[0][0], f.cov[0][1], f.cov[1][1]]}
                        for j, f in sorted(fixes.items()) if finite_fix(f)}

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.behaviors import MotionLimits, WalkState, go_to, random_walk, rendezvous
+from agents.behaviors import MotionLimits, WalkState, go_to, meeting, random_walk, rendezvous
 from swarm.experiments.offline import simulate
 from swarm.messages import Truth
 from swarm.scenario import load_scenario
@@ -45,11 +45,22 @@ def test_random_walk_redraws_a_goal_when_stalled() -> None:
     assert st.goal != first
 
 
-def test_rendezvous_stops_once_everyone_is_within_tolerance() -> None:
+def test_rendezvous_stops_only_when_every_95_region_is_within_tolerance() -> None:
     lim = MotionLimits()
-    st, lin, ang = rendezvous(WalkState(), (0.0, 0.0, 0.0), np.random.default_rng(0), lim, [(0.1, 0.05), (-0.1, 0.1)])
+    sharp, wide = 0.01**2 * np.eye(2), 0.3**2 * np.eye(2)
+    near = [(0.1, 0.05, sharp), (-0.1, 0.1, sharp)]
+    assert meeting(near) == "met"
+    st, lin, ang = rendezvous(WalkState(), (0.0, 0.0, 0.0), np.random.default_rng(0), lim, near)
     assert st.converged and (lin, ang) == (0.0, 0.0)
-    st, lin, _ = rendezvous(WalkState(), (0.0, 0.0, 0.0), np.random.default_rng(0), lim, [(1.0, 0.0), (1.0, 0.2)])
+    # the same estimates with wide ellipses: a belief of having met, not knowledge
+    assert meeting([(0.1, 0.05, sharp), (-0.1, 0.1, wide)]) == "unsure"
+    st, *_ = rendezvous(WalkState(), (0.0, 0.0, 0.0), np.random.default_rng(0), lim, [(0.1, 0.05, wide)])
+    assert not st.converged
+    # 0.45 m away with a 0.05 m major semi-axis... 2.45 x 0.05 = 0.12: 0.57 > 0.5, not met yet
+    assert meeting([(0.45, 0.0, 0.05**2 * np.eye(2))]) == "unsure"
+    far = [(1.0, 0.0, sharp), (1.0, 0.2, sharp)]
+    assert meeting(far) == "far"
+    st, lin, _ = rendezvous(WalkState(), (0.0, 0.0, 0.0), np.random.default_rng(0), lim, far)
     assert not st.converged and lin > 0 and st.goal == pytest.approx((2 / 3, 0.2 / 3))
 
 

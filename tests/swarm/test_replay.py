@@ -40,11 +40,15 @@ def test_lab_json_is_spec_shaped_and_deterministic(capsys) -> None:
         assert set(e) == {"x", "y", "cov"} and len(e["cov"]) == 3 and e["cov"][0] > 0
         assert set(first["relative"][name]) == {"tb2_0", "tb2_1", "tb2_2"} - {name}
     assert first["robots"]["tb2_2"]["samples"] == 48
-    # one AP, same headings: i's estimate of j's start is minus j's of i's (Eq. 11)
-    a, b = first["relative"]["tb2_0"]["tb2_1"], first["relative"]["tb2_1"]["tb2_0"]
-    assert (a["x"], a["y"]) == pytest.approx((-b["x"], -b["y"]), abs=1e-9)
     assert main(["replay", *map(str, FILES), "--json", *LAB_BOX]) == 0
     assert json.loads(capsys.readouterr().out) == first
+    # one AP, same headings: i's estimate of j's start is minus j's of i's (Eq. 11; the map
+    # alignment pairs cells from either side, so it is only nearly antisymmetric)
+    assert main(["replay", *map(str, FILES), "--json", *LAB_BOX, "--set", "agent.alignment.enabled=false"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    a, b = plain["relative"]["tb2_0"]["tb2_1"], plain["relative"]["tb2_1"]["tb2_0"]
+    assert (a["x"], a["y"]) == pytest.approx((-b["x"], -b["y"]), abs=1e-9)
+    assert plain["robots"] == first["robots"]  # alignment moves relative positions, never AP estimates
 
 
 def test_scores_against_a_hand_computed_case() -> None:
