@@ -19,7 +19,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agents.gp import Hyper
+from agents.estimation.gp import Hyper
 from swarm.errors import MessageError
 from swarm.jsonl import JsonLines, read_records
 from swarm.messages import Sense, decode

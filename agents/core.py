@@ -15,15 +15,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.alignment import CELL_M, Alignment, CellMap, alignment, cell_map
-from agents.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.behaviors import MotionLimits, WalkState, explore, meeting, random_walk, rendezvous, source_seek
-from agents.channel import fused_prior
 from agents.checkpoint import Checkpoint, Journal
+from agents.estimation.alignment import CELL_M, Alignment, CellMap, alignment, cell_map
+from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
+from agents.estimation.channel import fused_prior
+from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
-from agents.relative import FrameView, RelativeFix, locate_neighbors, rot
 from swarm.faults import gossip_at, silent
 from swarm.messages import (
     ApEstimate,

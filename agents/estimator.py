@@ -1,7 +1,7 @@
 """One robot's AP estimator: a GP per access point, its refit schedule and the HGP search.
 
 Used by the agent process, the benchmarks and ``swarm replay``. Refits are pure jobs on a data
-snapshot (:func:`agents.gp.fit_model`); :class:`RobotEstimator` says when one is due and when its
+snapshot (:func:`agents.estimation.gp.fit_model`); :class:`RobotEstimator` says when one is due and when its
 result must be applied, so a caller can run it in a worker thread and still be deterministic: a
 job started at sample ``n`` is applied exactly when sample ``n + lag`` has been added.
 """
@@ -20,12 +20,20 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.ap_posterior import BASE_PRIOR, ApPosterior, DenseNoise, Gaussian2, PriorBox, ap_posterior, log_distance
-from agents.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, fit_model
-from agents.hgp import SourceEstimate, hgp_search
-from agents.kernels import KernelName, kernel
+from agents.estimation.ap_posterior import (
+    BASE_PRIOR,
+    ApPosterior,
+    DenseNoise,
+    Gaussian2,
+    PriorBox,
+    ap_posterior,
+    log_distance,
+)
+from agents.estimation.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, fit_model
+from agents.estimation.hgp import SourceEstimate, hgp_search
+from agents.estimation.kernels import KernelName, kernel
+from agents.estimation.samples import SampleSet
 from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
-from agents.samples import SampleSet
 from swarm.messages import sym2
 from swarm.scenario import DEFAULT_RESOLUTIONS, HyperPriorConfig, LogNormalConfig
 
@@ -66,7 +74,7 @@ def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prio
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
     log-distance shape fits nothing and the GP would learn to absorb the path loss).
-    ``w`` are the samples' weights (:class:`agents.samples.SampleSet`: a merged sample's noise
+    ``w`` are the samples' weights (:class:`agents.estimation.samples.SampleSet`: a merged sample's noise
     variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior); ``hyper_prior``
     the residual's hyperprior (MAP instead of maximum likelihood). The discrepancy ``spread``
     (:func:`jackknife_spread`) is recomputed with the hyperparameters, else the previous one is

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
-from agents.ap_posterior import ApPosterior
 from agents.core import AgentCore
+from agents.estimation.ap_posterior import ApPosterior
 from swarm.recording import ellipse95, open_recording
 
 

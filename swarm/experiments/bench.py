@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.gp import GaussianProcess, fit_hyperparameters
-from agents.hgp import dense_search, hgp_search
-from agents.kernels import kernel
+from agents.estimation.gp import GaussianProcess, fit_hyperparameters
+from agents.estimation.hgp import dense_search, hgp_search
+from agents.estimation.kernels import kernel
 from swarm.errors import InputError
 from swarm.scenario import DEFAULT_RESOLUTIONS
 

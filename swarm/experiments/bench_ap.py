@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.behaviors import MotionLimits, WalkState, random_walk
-from agents.gp import GaussianProcess
-from agents.hgp import SourceEstimate, dense_search, gradient_ascent, hgp_search, sparse_search
+from agents.estimation.gp import GaussianProcess
+from agents.estimation.hgp import SourceEstimate, dense_search, gradient_ascent, hgp_search, sparse_search
 from sim_world.core import WorldParams, in_start_frame, initial_state, observe, step
 from swarm.scenario import Scenario
 

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.gp import GaussianProcess
-from agents.hgp import grid_search, hgp_search
+from agents.estimation.gp import GaussianProcess
+from agents.estimation.hgp import grid_search, hgp_search
 from swarm.errors import ProcessFailure
 from swarm.scenario import Scenario, load_scenario
 

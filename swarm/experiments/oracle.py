@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.ap_posterior import CellNoise, DenseNoise, Gaussian2, PriorBox, ap_posterior
-from agents.kernels import sqdist
-from agents.relative import FrameView, locate_neighbor
+from agents.estimation.ap_posterior import CellNoise, DenseNoise, Gaussian2, PriorBox, ap_posterior
+from agents.estimation.kernels import sqdist
+from agents.estimation.relative import FrameView, locate_neighbor
 from sim_world.radio import CELL
 from swarm.evaluation import rmse
 from swarm.frames import to_frame

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.alignment import CellMap, alignment, cell_map
 from agents.core import AgentCore, finite_fix
-from agents.relative import FrameView, RelativeFix, locate_neighbors, rot
+from agents.estimation.alignment import CellMap, alignment, cell_map
+from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
 from swarm.errors import DataFileError
 from swarm.evaluation import CHI2_95_2D
 from swarm.experiments.offline import simulate

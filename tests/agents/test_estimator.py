@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.ap_posterior import BASE_PRIOR, PriorBox, log_distance
+from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
+from agents.estimation.gp import Hyper, HyperPrior, LogNormal
+from agents.estimation.kernels import KernelName, kernel
 from agents.estimator import EstimatorConfig, fit_bayes
-from agents.gp import Hyper, HyperPrior, LogNormal
-from agents.kernels import KernelName, kernel
 from swarm.evaluation import CHI2_95_2D
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS

@@ -5,7 +5,7 @@ the log-distance model are shared unknowns, up to a per-robot offset on ``d0`` (
 ``beta_j = beta + (o_j, 0)``, ``o_j ~ N(0, OFFSET_STD^2)``.
 
 Robot ``j`` gossips ``own_beta``: its posterior of ``beta_j`` from its own samples alone, under the
-common :data:`~agents.ap_posterior.BASE_PRIOR` (``c`` marginalised). Dividing the base prior out
+common :data:`~agents.estimation.ap_posterior.BASE_PRIOR` (``c`` marginalised). Dividing the base prior out
 gives its evidence in information form, ``Lambda_j = S_j^-1 - B0^-1``,
 ``eta_j = S_j^-1 m_j - B0^-1 b0``; the offset widens it along ``d0`` (Woodbury, no inversion of a
 possibly singular ``Lambda_j``). The product of the peers' evidences and the base prior is the
@@ -19,7 +19,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from agents.ap_posterior import BASE_PRIOR, Array, Gaussian2
+from agents.estimation.ap_posterior import BASE_PRIOR, Array, Gaussian2
 
 OFFSET_STD = 2.0  # dB: prior std of one radio's d0 offset
 E_D0 = np.array([1.0, 0.0])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.alignment import CELL_M, alignment, cell_map, log_likelihood_ratio
+from agents.estimation.alignment import CELL_M, alignment, cell_map, log_likelihood_ratio
 
 APS = ("a", "b", "c", "d")
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from agents.ap_posterior import (
+from agents.estimation.ap_posterior import (
     BASE_PRIOR,
     CellNoise,
     DenseNoise,
@@ -19,9 +19,9 @@ from agents.ap_posterior import (
     ap_posterior,
     log_distance,
 )
-from agents.channel import fused_prior
-from agents.gp import log_marginal_likelihood
-from agents.kernels import kernel, sqdist
+from agents.estimation.channel import fused_prior
+from agents.estimation.gp import log_marginal_likelihood
+from agents.estimation.kernels import kernel, sqdist
 from swarm.evaluation import CHI2_95_2D
 
 D0, ETA = -20.0, 3.0
@@ -163,7 +163,7 @@ def test_wide_posterior_when_data_cannot_pin_the_source() -> None:
 
 
 def test_sample_set_merges_the_closest_pair_keeping_weighted_means() -> None:
-    from agents.samples import SampleSet
+    from agents.estimation.samples import SampleSet
 
     s = SampleSet(3)
     for x, y in [((0.0, 0.0), -40.0), ((1.0, 0.0), -42.0), ((1.01, 0.0), -44.0), ((3.0, 0.0), -50.0)]:
@@ -176,7 +176,7 @@ def test_sample_set_merges_the_closest_pair_keeping_weighted_means() -> None:
 
 def test_sample_set_merges_the_same_pair_as_a_full_distance_matrix() -> None:
     """The incremental nearest-neighbour bookkeeping merges the pair a brute-force search finds."""
-    from agents.samples import SampleSet
+    from agents.estimation.samples import SampleSet
 
     rng = np.random.default_rng(3)
     s = SampleSet(40)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.gp import GaussianProcess, Hyper
-from agents.hgp import dense_search, gradient_ascent, hgp_search, sparse_search
+from agents.estimation.gp import GaussianProcess, Hyper
+from agents.estimation.hgp import dense_search, gradient_ascent, hgp_search, sparse_search
 
 RES = [0.1, 0.05, 0.025, 0.0125]
 

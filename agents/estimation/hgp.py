@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.gp import GaussianProcess
+from agents.estimation.gp import GaussianProcess
 
 Array = NDArray[np.float64]
 

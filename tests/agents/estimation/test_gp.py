@@ -8,9 +8,16 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
 
-from agents.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, log_marginal_likelihood
-from agents.kernels import sqdist
-from agents.mean import MeanFunction
+from agents.estimation.gp import (
+    GaussianProcess,
+    Hyper,
+    HyperPrior,
+    LogNormal,
+    fit_hyperparameters,
+    log_marginal_likelihood,
+)
+from agents.estimation.kernels import sqdist
+from agents.estimation.mean import MeanFunction
 from swarm.errors import EstimationError
 
 KERNELS = ["rbf", "matern12", "matern52"]

@@ -7,7 +7,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.relative import FrameView, fuse, locate_neighbor, relative_position, rot
+from agents.estimation.relative import FrameView, fuse, locate_neighbor, relative_position, rot
 
 coord = st.floats(-10, 10, allow_nan=False)
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
@@ -65,7 +65,7 @@ def test_locate_neighbor_uses_common_aps_only() -> None:
 
 
 def test_vectorized_eq11_matches_one_peer_at_a_time() -> None:
-    from agents.relative import locate_neighbors
+    from agents.estimation.relative import locate_neighbors
 
     rng = np.random.default_rng(5)
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.linalg import cho_solve, lapack, solve_triangular
 from scipy.optimize import minimize
 
-from agents.kernels import (
+from agents.estimation.kernels import (
     KernelName,
     kernel,
     kernel_and_grads,
@@ -30,7 +30,7 @@ from agents.kernels import (
     rbf_factor,
     sqdist,
 )
-from agents.mean import MeanFunction, MeanName, fit_mean
+from agents.estimation.mean import MeanFunction, MeanName, fit_mean
 from swarm.errors import EstimationError
 
 Array = NDArray[np.float64]
