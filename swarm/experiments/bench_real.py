@@ -7,8 +7,8 @@ one AP, no ground truth: the AP estimates are reported, each in its robot's own 
 
 Variants: ``ours`` (the default estimator), ``paper`` (``agent.gp.mean=constant`` with the paper's
 RBF kernel and the scenario's HGP grids: level 1 is 3 m wide around the robot), ``paper_wide``
-(the same with grids scaled so level 1 spans the whole prior box: the paper's method given the
-building's size, as a fair user would set it) and ``path_loss`` (the previous default).
+(the same with grids scaled so level 1 spans twice the building: from anywhere in it, the whole
+prior box; the paper's method given the building's size, as a fair user would set it) and ``path_loss`` (the previous default).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from swarm.scenario import DEFAULT_RESOLUTIONS
 
 DATA = Path(__file__).resolve().parents[2] / "tests" / "data"
 GRID = 30  # the scenario's default HGP grid (cells per axis and level)
+WIDE_SPAN = 2.0  # paper_wide: level 1 spans twice the building, so it holds the whole box from anywhere in it
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ def datasets(root: Path = DATA) -> dict[str, Dataset]:
 
 def _wide_resolutions(box_m: float) -> str:
     """HGP resolutions whose level 1 spans ``box_m`` (each level halves, as the default's)."""
-    first = box_m / GRID
+    first = WIDE_SPAN * box_m / GRID
     return "[" + ",".join(f"{first * r / DEFAULT_RESOLUTIONS[0]:.4g}" for r in DEFAULT_RESOLUTIONS) + "]"
 
 

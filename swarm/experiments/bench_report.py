@@ -165,7 +165,8 @@ def report_rendezvous(res: dict[str, Records], out: Path, header: str, success_m
     rows = [[mean, f"{100 * np.mean(col(recs, 'success')):.0f}%", ms(col(recs, "spread0_m"), 2),
              ms(col(recs, "spread_m"), 2), ms(col(recs, "ratio"), 2), ms(col(recs, "rmse_m")), str(len(recs))]
             for mean, recs in res.items()]
-    t = table(["GP mean", f"success (final spread < {success_m} m)", "initial spread [m]", "final spread [m]",
+    success = f"success (corners: final spread < {success_m} m; close starts: <= 0.35 of the initial)"
+    t = table(["GP mean", success, "initial spread [m]", "final spread [m]",
                "final / initial", "rel. RMSE [m]", "trials"], rows)
     write(out, "Rendezvous", f"{header}\n\n{t}", res)
     plt = _plt()

@@ -37,6 +37,8 @@ RENDEZVOUS_MEANS = ("constant", "bayes")  # the paper's, and ours (the default)
 NOISE_DB = (1, 2, 4, 6, 8)
 SCALE = ("scale_3x2_3robots", "scale_4x3_6robots", "scale_5x4_8robots", "scale_6x5_10robots")
 SUCCESS_SPREAD_M = 0.5  # rendezvous succeeds when every pair ends within this distance
+CLOSE_SEEDS = 10  # random close starts (scenarios/rendezvous_close.yaml)
+CLOSE_RATIO = 0.35  # from close starts: success when the final spread is at most this of the initial
 
 
 def run_trial(scenario: Path, out: Path, sets: list[str]) -> dict[str, Any]:
@@ -229,4 +231,14 @@ def rendezvous(out: Path, seeds: list[int]) -> dict[str, list[dict[str, float]]]
                                 "success": float(last < SUCCESS_SPREAD_M)}
             res.setdefault(mean, []).append(rec)
             _progress(tag, t0)
+    for seed in range(1, CLOSE_SEEDS + 1):  # ours from random close starts
+        tag = f"rendezvous_close-bayes-s{seed}"
+        run = out / "runs" / tag
+        s = run_trial(SCENARIOS / "rendezvous_close.yaml", run, [f"seed={seed}"])
+        truth = _truth(run)
+        first, last = spread(truth[min(truth)]), spread(truth[max(truth)])
+        res.setdefault("bayes, close starts", []).append(
+            _record(s) | {"spread0_m": first, "spread_m": last, "ratio": last / first,
+                          "success": float(last <= CLOSE_RATIO * first)})
+        _progress(tag, t0)
     return res
