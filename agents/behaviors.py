@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from agents.estimation.relative import CHI2_95_2D
 from swarm.frames import wrap_angle
 
 
@@ -111,7 +112,6 @@ def explore(st: WalkState, pose: tuple[float, float, float], lim: MotionLimits,
 
 
 MEET_TOLERANCE_M = 0.5  # robots have met when every neighbour's 95 % region lies within this of the robot
-CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square, 2 degrees of freedom
 
 
 def meeting(neighbors: list[tuple[float, float, np.ndarray]], tolerance: float = MEET_TOLERANCE_M) -> str:

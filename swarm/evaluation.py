@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.estimation.relative import inside95
 from swarm.errors import InputError
 from swarm.frames import to_frame
 from swarm.scenario import Scenario, load_scenario
@@ -35,18 +36,13 @@ def percentiles(values: list[float]) -> dict[str, float]:
     return {f"p{q}": float(np.percentile(a, q)) for q in (50, 95, 99)}
 
 
-CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of freedom
 
 
 def _inside95(dx: float, dy: float, r: dict[str, str]) -> bool | None:
     """Whether the error ``(dx, dy)`` lies in the row's 95 % ellipse; None without a covariance."""
     if "cov_xx" not in r or r["cov_xx"] in ("", None):
         return None
-    xx, xy, yy = float(r["cov_xx"]), float(r["cov_xy"]), float(r["cov_yy"])
-    det = xx * yy - xy * xy
-    if not (det > 0 and math.isfinite(det)):
-        return False
-    return (yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D
+    return inside95(dx, dy, float(r["cov_xx"]), float(r["cov_xy"]), float(r["cov_yy"]))
 
 
 def _share(flags: list[bool | None]) -> float:

@@ -83,7 +83,7 @@ ELLIPSE_POINTS = 33  # 32 segments: smooth at any zoom that matters
 def ellipses95(start: np.ndarray, centers: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """The 95 % ellipses of estimates ``centers`` (k, 2) with covariances ``covs`` (k, 2, 2), both
     in the robot's own frame, as closed polylines in the world frame: (k, ELLIPSE_POINTS, 2)."""
-    from swarm.evaluation import CHI2_95_2D
+    from agents.estimation.relative import CHI2_95_2D
 
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
     vals, vecs = np.linalg.eigh(covs)

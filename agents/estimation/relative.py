@@ -26,6 +26,15 @@ from numpy.typing import NDArray
 from swarm.errors import EstimationError
 
 Array = NDArray[np.float64]
+CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of freedom
+
+
+def inside95(dx: float, dy: float, xx: float, xy: float, yy: float) -> bool:
+    """Whether the error ``(dx, dy)`` lies in the 95 % ellipse of the covariance ``[xx, xy, yy]``."""
+    det = xx * yy - xy * xy
+    if not (det > 0 and np.isfinite(det)):
+        return False
+    return bool((yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D)
 
 
 def rot(phi: float | Array) -> Array:

@@ -26,9 +26,8 @@ import numpy as np
 
 from agents.core import AgentCore, finite_fix
 from agents.estimation.alignment import CellMap, alignment, cell_map
-from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
+from agents.estimation.relative import CHI2_95_2D, FrameView, RelativeFix, inside95, locate_neighbors, rot
 from swarm.errors import DataFileError
-from swarm.evaluation import CHI2_95_2D
 from swarm.experiments.offline import simulate
 from swarm.frames import to_frame
 from swarm.recordings import load_recorded, read_aps, read_starts, recorded_scenario, runtime_ids
@@ -112,16 +111,6 @@ def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
 # ----------------------------------------------------------------------------- scores
 
 
-def inside95(err: np.ndarray, cov: list[float]) -> bool:
-    """Whether the error lies in the 95 % ellipse of ``cov`` = (xx, xy, yy)."""
-    xx, xy, yy = cov
-    det = xx * yy - xy * xy
-    if not (det > 0 and math.isfinite(det)):
-        return False
-    dx, dy = float(err[0]), float(err[1])
-    return (yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D
-
-
 def radius95(cov: list[float]) -> float:
     """The 95 % ellipse's equal-area radius, ``sqrt(chi2 sqrt(det))`` (m)."""
     xx, xy, yy = cov
@@ -156,7 +145,7 @@ def _rmse(errs: list[np.ndarray]) -> float | None:
 
 
 def _cover(rows: list[tuple[str, str, np.ndarray, list[float]]]) -> float | None:
-    return float(np.mean([inside95(e, c) for *_, e, c in rows])) if rows else None
+    return float(np.mean([inside95(float(e[0]), float(e[1]), *c) for *_, e, c in rows])) if rows else None
 
 
 def scores(res: ReplayResult, starts: Mapping[str, Start],

@@ -8,8 +8,8 @@ import numpy as np
 from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
 from agents.estimation.kernels import KernelName, kernel
+from agents.estimation.relative import CHI2_95_2D
 from agents.estimator import EstimatorConfig, fit_bayes
-from swarm.evaluation import CHI2_95_2D
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 

@@ -22,7 +22,7 @@ from agents.estimation.ap_posterior import (
 from agents.estimation.channel import fused_prior
 from agents.estimation.gp import log_marginal_likelihood
 from agents.estimation.kernels import kernel, sqdist
-from swarm.evaluation import CHI2_95_2D
+from agents.estimation.relative import CHI2_95_2D
 
 D0, ETA = -20.0, 3.0
 
