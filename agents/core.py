@@ -138,6 +138,8 @@ class AgentCore:
         self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
         self._aligned: dict[str, tuple[int, int, Alignment | None]] = {}  # peer -> (its map tick, own, grid)
         self.map_bytes = 0
+        self._map_ticks: dict[tuple[int, int], int | None] = {}  # (robot, period start) -> its map's tick
+        self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
 
     # ---------------------------------------------------------------- sensing
     def on_sense(self, s: Sense) -> Gossip | None:
@@ -214,6 +216,8 @@ class AgentCore:
         self._gossip = None
 
     def _learn(self, s: Sense, schedule: bool = True) -> None:
+        if self.first_tick < 0 and schedule:
+            self.first_tick = s.tick
         self.tick = s.tick
         self._result = None
         self.pose = (s.odom.x, s.odom.y, s.odom.theta)
@@ -260,9 +264,25 @@ class AgentCore:
         return fused_prior(own) if own else BASE_PRIOR
 
     # ---------------------------------------------------------------- map summaries
+    def _map_tick_of_period(self, robot_index: int, period_start: int) -> int | None:
+        """The tick robot ``robot_index`` publishes the map summary of the period starting at
+        ``period_start`` (its first tick with a sense there: robots of a recording are often
+        silent), None when it senses at none of them."""
+        key = (robot_index, period_start)
+        if key not in self._map_ticks:
+            end = min(period_start + self.map_every, self.sc.ticks)
+            self._map_ticks[key] = next((t for t in range(max(period_start, 0), end)
+                                         if not silent(self.sc, robot_index, t)), None)
+        return self._map_ticks[key]
+
+    def _period_of(self, robot_index: int, tick: int) -> int:
+        """The start of the map period holding ``tick`` (periods staggered by robot)."""
+        return tick - (tick + robot_index) % self.map_every
+
     def map_due(self, robot_index: int, tick: int) -> bool:
-        """Whether robot ``robot_index`` publishes a map summary at ``tick`` (if it senses then)."""
-        return self.sc.agent.alignment.enabled and (tick + robot_index) % self.map_every == 0
+        """Whether robot ``robot_index`` publishes a map summary at ``tick``."""
+        return (self.sc.agent.alignment.enabled
+                and self._map_tick_of_period(robot_index, self._period_of(robot_index, tick)) == tick)
 
     def map_message(self, tick: int) -> MapSummary | None:
         """This tick's map summary to publish (after :meth:`on_sense`), or None when not due. The
@@ -299,10 +319,13 @@ class AgentCore:
         last = tick - MAP_LAG_TICKS
         if not self.sc.agent.alignment.enabled or last < 0:
             return None
-        d = last - (last + robot_index) % self.map_every
-        while d >= 0 and silent(self.sc, robot_index, d):
+        d = self._period_of(robot_index, last)
+        while d > -self.map_every:
+            t = self._map_tick_of_period(robot_index, d)
+            if t is not None and t <= last:
+                return t
             d -= self.map_every
-        return d if d >= 0 else None
+        return None
 
     def _peer_map(self, rid: str, tick: int) -> tuple[int, CellMap] | None:
         maps = self.peer_maps.get(rid, [])
@@ -366,8 +389,10 @@ class AgentCore:
             if made is not None and not (r in self.peers and made in self.peers[r].by_tick):
                 out.add(r)
             mt = self._map_tick_for(_robot_index(r), tick)
-            if mt is not None and not any(t == mt for t, _ in self.peer_maps.get(r, [])):
-                out.add(r)  # the map summary this tick aligns with
+            # the map summary this tick aligns with (not one published before this process began
+            # to listen: a restarted agent goes on without it)
+            if mt is not None and mt >= self.first_tick and not any(t == mt for t, _ in self.peer_maps.get(r, [])):
+                out.add(r)
         return out
 
     def _peer_gossip(self, tick: int, peer: PeerState) -> Gossip | None:

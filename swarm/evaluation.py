@@ -19,6 +19,7 @@ import numpy as np
 from agents.estimation.relative import inside95
 from swarm.errors import InputError
 from swarm.frames import to_frame
+from swarm.recordings import recorded_starts
 from swarm.scenario import Scenario, load_scenario
 
 RUN_FILES = ("scenario.yaml", "truth.csv", "estimates.csv", "ap_estimates.csv")
@@ -61,6 +62,9 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
         truth[(int(r["tick"]), r["robot"])] = (float(r["x"]), float(r["y"]), float(r["theta"]))
     robots = sc.robots.ids
     start = {rid: truth[(0, rid)] for rid in robots if (0, rid) in truth}
+    frames = recorded_starts(sc) if sc.world.recording is not None else None
+    if frames is not None:  # a played recording: the start frames, whatever the first odometry heading
+        start = {rid: frames[rid] for rid in start}
     ticks_done = 1 + max((t for t, _ in truth), default=-1)
     if sc.world.recording is not None and (run / "sense.csv").exists():
         # a played recording without starts has no truth: the last tick is its last reading's

@@ -319,3 +319,14 @@ def recorded_at(sc: Scenario, robot: str, tick: int) -> bool:
     """Whether runtime robot ``robot`` has a reading in ``tick`` (always, without a recording)."""
     rec = sc.world.recording
     return rec is None or (robot, tick) in _schedule(tuple(rec.files), sc.dt)
+
+
+def recorded_starts(sc: Scenario) -> dict[str, tuple[float, float, float]] | None:
+    """Runtime robot id -> its start frame in the common frame (``starts``), None when unknown.
+    The frame, not the first pose: a recording's odometry heading need not start at 0 (the BLE
+    tracks' frames have the floor's axes and their headings are the beacon's)."""
+    rec = sc.world.recording
+    if rec is None or rec.starts is None:
+        return None
+    table = read_starts(rec.starts)
+    return {rid: table[name] for name, rid in runtime_ids(load_recorded(sc).robots).items()}
