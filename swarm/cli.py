@@ -30,8 +30,18 @@ def _net_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--certs", metavar="DIR", help="security.tls: the `swarm certs` folder (default: the scenario's)")
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swarm-hgprl")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="swarm", description="HGP-RL: Wi-Fi RSSI relative localization over zenoh")
+    ap.add_argument("--version", action="version", version=f"swarm {_version()}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="launch every process of a scenario on this machine")
     r.add_argument("scenario")
