@@ -35,6 +35,7 @@ bench-all: $(STAMP)
 	$(BIN)/swarm bench ap --trials 10
 	$(BIN)/swarm bench rendezvous --trials 5
 	$(BIN)/swarm bench scalability --trials 3
+	$(BIN)/swarm bench real
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

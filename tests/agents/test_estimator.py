@@ -1,5 +1,5 @@
-"""The Bayesian fit on correlated shadowing: the hyperprior is what makes its ellipse honest; the
-scenario's ``agent.gp`` reaches the fit."""
+"""The Bayesian fit on correlated shadowing: the model-discrepancy check (or a hyperprior) is what
+makes its ellipse honest; the scenario's ``agent.gp`` reaches the fit."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
 from agents.estimation.kernels import KernelName, kernel
 from agents.estimation.relative import CHI2_95_2D
-from agents.estimator import EstimatorConfig, fit_bayes
+from agents.estimator import JACK_SCALE, EstimatorConfig, fit_bayes
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
@@ -19,8 +19,9 @@ BUILDING = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0, 0.5)
 TRIALS, SAMPLES, STEP_STD = 24, 50, 0.04  # a random walk of about 0.3 m: far shorter than the field
 
 
-def _coverage(kind: KernelName, prior: HyperPrior | None) -> float:
-    """Share of trials whose 95 % ellipse holds the AP, on an exponentially correlated field."""
+def _coverage(kind: KernelName, prior: HyperPrior | None, discrepancy: bool = True) -> float:
+    """Share of trials whose 95 % ellipse holds the AP, on an exponentially correlated field
+    (``discrepancy=False``: the posterior's own covariance, without the jackknife spread)."""
     rng = np.random.default_rng(3)
     box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
     hits = []
@@ -33,16 +34,21 @@ def _coverage(kind: KernelName, prior: HyperPrior | None) -> float:
         fit = fit_bayes(kind, X, y, np.ones(SAMPLES), Hyper(), BASE_PRIOR, box, 30, 4, None,
                         np.random.default_rng(k), 120, hyper_prior=prior)
         e = fit.posterior.mean - c
-        hits.append(e @ np.linalg.solve(fit.posterior.cov, e) <= CHI2_95_2D)
+        cov = fit.posterior.cov
+        if not discrepancy and fit.spread is not None:
+            cov = cov - JACK_SCALE * fit.spread
+        hits.append(e @ np.linalg.solve(cov, e) <= CHI2_95_2D)
     return float(np.mean(hits))
 
 
-def test_hyperprior_makes_the_ellipse_honest_on_correlated_shadowing() -> None:
+def test_the_discrepancy_check_makes_the_default_honest_on_correlated_shadowing() -> None:
     """Maximum likelihood at the posterior's mode lets the AP position absorb the field's slow part
-    and reports no field: overconfident. The building hyperprior restores the coverage."""
-    ml, building = _coverage("rbf", None), _coverage("matern12", BUILDING)
-    assert 0.88 <= building <= 1.0
-    assert ml < building - 0.05
+    and reports no field: the posterior alone is overconfident (0.875 here). The jackknife spread
+    of the default fit restores the coverage; so does the building hyperprior."""
+    raw, default = _coverage("rbf", None, discrepancy=False), _coverage("rbf", None)
+    assert 0.88 <= default <= 1.0
+    assert raw < default - 0.05
+    assert 0.88 <= _coverage("matern12", BUILDING) <= 1.0
 
 
 def test_scenario_gp_section_reaches_the_fit() -> None:
