@@ -25,14 +25,8 @@ sensors:
 agent:
   behavior: random_walk
   warmup_samples: 10
-  # A building's shadowing is correlated over metres (exponential, Gudmundson): a Matern 1/2
-  # residual, and hyperpriors for what a path of a metre cannot learn (docs/RESULTS.md section 0)
-  gp:
-    kernel: matern12
-    mean: bayes
-    max_samples: 300
-    retrain_every: 10
-    hyperprior: {length: {median: 1.0, log_std: 0.7}, signal_std: {median: 2.0, log_std: 0.5}}
+  # the one default estimator: no building settings (docs/RESULTS.md, section 11)
+  gp: {kernel: rbf, mean: bayes, max_samples: 300, retrain_every: 10}
   hgp: {levels: 4, resolutions: [0.1, 0.05, 0.025, 0.0125], grid: 30}
 metrics: {warmup_ticks: 30}
 network:

@@ -52,7 +52,9 @@ def test_the_discrepancy_check_makes_the_default_honest_on_correlated_shadowing(
 
 
 def test_scenario_gp_section_reaches_the_fit() -> None:
-    sc = load_scenario(SCENARIOS / "multiroom.yaml")
+    sc = load_scenario(SCENARIOS / "multiroom.yaml", ["agent.gp.kernel=matern12",
+                                                      "agent.gp.hyperprior.length={median: 1.0, log_std: 0.7}",
+                                                      "agent.gp.hyperprior.signal_std={median: 2.0, log_std: 0.5}"])
     cfg = EstimatorConfig.from_scenario(sc.agent, sc.arena)
     assert cfg.kernel == "matern12" and cfg.hyper_prior == BUILDING
     paper = EstimatorConfig.from_scenario(load_scenario(SCENARIOS / "paper_3robots.yaml").agent)
