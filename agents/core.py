@@ -244,8 +244,9 @@ class AgentCore:
                          cov=_psd_round(f.cov) if f.cov is not None else None)
         channel = None
         # a Gaussian summary of the channel is honest only once the AP is roughly located:
-        # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian
-        if f.posterior is not None and f.posterior.var < CHANNEL_SHARE_MAX_VAR:
+        # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian (the model's
+        # own posterior says so: the discrepancy widens where c is, not what d0 and eta are given c)
+        if f.posterior is not None and f.posterior.model_var < CHANNEL_SHARE_MAX_VAR:
             own = f.posterior.own_beta
             info = np.linalg.inv(own.cov)
             channel = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),

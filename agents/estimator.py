@@ -115,7 +115,7 @@ def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
     """The posterior with ``JACK_SCALE`` times the discrepancy spread added to its covariance."""
     if spread is None:
         return post
-    return replace(post, cov=post.cov + JACK_SCALE * spread)
+    return replace(post, cov=post.cov + JACK_SCALE * spread, discrepancy=JACK_SCALE * spread)
 
 
 def _posterior(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,

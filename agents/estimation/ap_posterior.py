@@ -253,11 +253,18 @@ class ApPosterior:
     log_evidence: float
     mode: Array  # the best grid point of the finest level (MAP of the log-distance model)
     levels: tuple[Level, ...] = field(default=())
+    discrepancy: Array | None = None  # the model-discrepancy covariance included in ``cov`` (m^2)
 
     @property
     def var(self) -> float:
         """Per-axis variance (m^2), the scalar of Eq. 9."""
         return float(0.5 * np.trace(self.cov))
+
+    @property
+    def model_var(self) -> float:
+        """Per-axis variance the log-distance model alone claims (without the discrepancy)."""
+        extra = 0.0 if self.discrepancy is None else float(0.5 * np.trace(self.discrepancy))
+        return self.var - extra
 
 
 def _grid(center: Array, half: Array, n: int) -> tuple[Array, Array, Array]:
