@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "three_aps); real: datasets (default ble-tracks,hgprl-lab)")
     b.add_argument("--variants", default=None,
                    help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle); "
-                        "real: of ours,paper,paper_wide,path_loss (default all)")
+                        "real: of ours,ours_no_alignment,paper,paper_wide,path_loss (default all)")
     b.add_argument("--out", type=Path, default=Path("results"))
     ce = sub.add_parser("certs", help="a CA and per-node certificates for mutual TLS")
     cs = ce.add_subparsers(dest="certs_command", required=True, parser_class=_Parser)

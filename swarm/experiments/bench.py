@@ -114,7 +114,7 @@ def _header(exp: str, seeds: list[int], extra: str = "") -> str:
 
 
 DEFAULT_SCENARIOS = {"accuracy": "paper_3robots,realistic,three_aps", "real": "ble-tracks,hgprl-lab"}
-DEFAULT_VARIANTS = {"real": "ours,paper,paper_wide,path_loss"}
+DEFAULT_VARIANTS = {"real": "ours,ours_no_alignment,paper,paper_wide,path_loss"}
 
 
 def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = None,
