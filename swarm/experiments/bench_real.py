@@ -8,8 +8,8 @@ one AP, no ground truth: the AP estimates are reported, each in its robot's own 
 Variants: ``ours`` (the default estimator), ``paper`` (``agent.gp.mean=constant`` with the paper's
 RBF kernel and the scenario's HGP grids: level 1 is 3 m wide around the robot), ``paper_wide``
 (the same with grids scaled so level 1 spans twice the building: from anywhere in it, the whole
-prior box; the paper's method given the building's size, as a fair user would set it), ``path_loss`` (the previous default) and
-``ours_no_alignment`` (ours without the cooperative map alignment).
+prior box; the paper's method given the building's size, as a fair user would set it),
+``path_loss`` (the previous default) and ``ours_no_alignment`` (ours without the cooperative map alignment).
 """
 
 from __future__ import annotations
@@ -65,7 +65,8 @@ def _wide_resolutions(box_m: float) -> str:
 
 def variants(ds: Dataset) -> dict[str, list[str]]:
     paper = ["agent.gp.mean=constant", "agent.gp.kernel=rbf"]
-    return {"ours": [], "ours_no_alignment": ["agent.alignment.enabled=false"], "paper": paper, "paper_wide": [*paper, f"agent.hgp.resolutions={_wide_resolutions(ds.box_m)}"],
+    wide = [*paper, f"agent.hgp.resolutions={_wide_resolutions(ds.box_m)}"]
+    return {"ours": [], "ours_no_alignment": ["agent.alignment.enabled=false"], "paper": paper, "paper_wide": wide,
             "path_loss": ["agent.gp.mean=path_loss"]}
 
 
