@@ -33,6 +33,7 @@ from swarm.scenario import DEFAULT_RESOLUTIONS
 
 DATA = Path(__file__).resolve().parents[2] / "tests" / "data"
 GRID = 30  # the scenario's default HGP grid (cells per axis and level)
+NO_ALIGNMENT = "agent.alignment.enabled=false"
 WIDE_SPAN = 2.0  # paper_wide: level 1 spans twice the building, so it holds the whole box from anywhere in it
 
 
@@ -66,8 +67,9 @@ def _wide_resolutions(box_m: float) -> str:
 def variants(ds: Dataset) -> dict[str, list[str]]:
     paper = ["agent.gp.mean=constant", "agent.gp.kernel=rbf"]
     wide = [*paper, f"agent.hgp.resolutions={_wide_resolutions(ds.box_m)}"]
-    return {"ours": [], "ours_no_alignment": ["agent.alignment.enabled=false"], "paper": paper, "paper_wide": wide,
-            "path_loss": ["agent.gp.mean=path_loss"]}
+    # the map alignment is ours (beyond the paper): the other variants go without it
+    return {"ours": [], "ours_no_alignment": [NO_ALIGNMENT], "paper": [*paper, NO_ALIGNMENT],
+            "paper_wide": [*wide, NO_ALIGNMENT], "path_loss": ["agent.gp.mean=path_loss", NO_ALIGNMENT]}
 
 
 def _replay(ds: Dataset, sets: list[str], out: Path) -> dict[str, Any]:
@@ -78,11 +80,15 @@ def _replay(ds: Dataset, sets: list[str], out: Path) -> dict[str, Any]:
         args += ["--aps", str(ds.aps)]
     for s in [*ds.sets, *sets]:
         args += ["--set", s]
+    wall = out.with_suffix(".wall_s")
+    if out.exists() and wall.exists():  # a finished replay is reused when a bench is restarted
+        return json.loads(out.read_text()) | {"wall_s": float(wall.read_text())}
     t0 = time.monotonic()
     res = subprocess.run(args, capture_output=True, text=True, check=False)
     if res.returncode != 0:
         raise ProcessFailure("swarm replay", f"exit {res.returncode}", res.stderr[-2000:])
     out.write_text(res.stdout)
+    wall.write_text(f"{time.monotonic() - t0:.1f}")
     return json.loads(res.stdout) | {"wall_s": time.monotonic() - t0}
 
 
