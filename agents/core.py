@@ -17,7 +17,7 @@ import numpy as np
 
 from agents.behaviors import MotionLimits, WalkState, explore, meeting, random_walk, rendezvous, source_seek
 from agents.checkpoint import Checkpoint, Journal
-from agents.estimation.alignment import CELL_M, Alignment, CellMap, alignment, cell_map
+from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix, alignment, cell_map
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
@@ -137,7 +137,6 @@ class AgentCore:
         self.own_map_tick = -1
         self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
         self._aligned: dict[str, tuple[int, int, Alignment | None]] = {}  # peer -> (its map tick, own, grid)
-        self.map_bytes = 0
         self._map_ticks: dict[tuple[int, int], int | None] = {}  # (robot, period start) -> its map's tick
         self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
 
@@ -290,7 +289,7 @@ class AgentCore:
         cells with the most readings are kept, up to the byte budget."""
         if not self.map_due(self.index, tick) or tick != self.tick:
             return None
-        cm = cell_map({a: self.estimator.samples_of(a) for a in self.estimator.ap_ids})
+        cm = self.current_map()
         if cm.cells > self.map_cells_max:
             keep = np.sort(np.argsort(-cm.N.sum(1), kind="stable")[: self.map_cells_max])
             cm = CellMap(cm.aps, cm.P[keep], cm.M[keep], cm.N[keep])
@@ -299,6 +298,10 @@ class AgentCore:
                           x=[round(float(v), 3) for v in cm.P[:, 0]], y=[round(float(v), 3) for v in cm.P[:, 1]],
                           m=[[None if not math.isfinite(v) else round(float(v), 1) for v in row] for row in cm.M],
                           n=[[round(float(v), 2) for v in row] for row in cm.N])
+
+    def current_map(self) -> CellMap:
+        """This robot's map summary from every sample it keeps (before the byte budget)."""
+        return cell_map({a: self.estimator.samples_of(a) for a in self.estimator.ap_ids})
 
     def on_map(self, m: MapSummary) -> None:
         """Keep a peer's map summaries in tick order (the newest few: lockstep picks by tick)."""
@@ -349,12 +352,7 @@ class AgentCore:
         if hit is None or hit[:2] != (peer[0], self.own_map_tick) or (hit[2] is not None and not hit[2].covers(mean)):
             hit = (peer[0], self.own_map_tick, alignment(self.own_map, peer[1], mean, cov, R))
             self._aligned[rid] = hit
-        grid = hit[2]
-        if grid is None:
-            return fix
-        m, c = grid.posterior(mean, cov)
-        return RelativeFix((float(m[0] + pj[0]), float(m[1] + pj[1])),
-                           ((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))), fix.aps_used)
+        return aligned_fix(hit[2], fix, pj)
 
     # ---------------------------------------------------------------- peers
     def on_gossip(self, g: Gossip) -> bool:

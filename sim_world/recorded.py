@@ -16,8 +16,8 @@ from numpy.typing import NDArray
 
 from sim_world.core import WorldParams, WorldState
 from swarm.frames import frame_to_world, wrap_angle
-from swarm.messages import Pose, Sense, Truth
-from swarm.recordings import TickSense, load_recorded, read_starts, runtime_ids
+from swarm.messages import Point, Pose, Sense, Truth
+from swarm.recordings import TickSense, load_recorded, recorded_starts, runtime_ids
 from swarm.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -49,11 +49,8 @@ class RecordedWorld:
         for ts in rec.senses(sc.dt):
             by_tick.setdefault(ts.tick, []).append(sense_message(ts, ids[ts.robot]))
             odom[ts.tick:, index[ids[ts.robot]]] = ts.pose  # held until the next reading
-        cfg = sc.world.recording
-        starts = None
-        if cfg is not None and cfg.starts:
-            table = read_starts(cfg.starts)
-            starts = np.array([table[name] for name in ids])
+        frames = recorded_starts(sc)
+        starts = np.array([frames[rid] for rid in ids.values()]) if frames is not None else None
         return RecordedWorld(tuple(ids.values()), {t: tuple(v) for t, v in by_tick.items()}, odom, starts)
 
     def state(self, tick: int) -> WorldState:
@@ -74,8 +71,6 @@ def recorded_truth(s: WorldState, p: WorldParams, known_aps: bool) -> Truth:
     robots = {} if np.isnan(s.poses).any() else {
         rid: Pose(x=float(s.poses[i, 0]), y=float(s.poses[i, 1]), theta=float(s.poses[i, 2]))
         for i, rid in enumerate(p.robot_ids)}
-    from swarm.messages import Point
-
     aps = {ap: Point(x=ch.position[0], y=ch.position[1]) for ap, ch in zip(p.ap_ids, p.channels, strict=True)} \
         if known_aps else {}
     return Truth(v=1, tick=s.tick, t=round(s.tick * p.dt, 9), robots=robots, access_points=aps)

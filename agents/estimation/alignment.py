@@ -30,6 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from agents.estimation.relative import RelativeFix
+
 Array = NDArray[np.float64]
 CELL_M = 0.5  # m: a cell of the map summary, and how near two cells must be to pair
 S2 = 16.0  # dB^2: one reading's variance about its cell's field (indoor fading, about 4 dB)
@@ -145,6 +147,16 @@ class Alignment:
         lo, hi = self.offsets.min(0), self.offsets.max(0)
         q = (hi - lo) / 4
         return bool(np.all(mean >= lo + q) and np.all(mean <= hi - q))
+
+
+def aligned_fix(grid: Alignment | None, fix: RelativeFix, shift: Array) -> RelativeFix:
+    """``fix`` (an Eq. 11 estimate ``offset + shift``) with its offset's posterior on ``grid``;
+    unchanged without a grid (no overlap)."""
+    if grid is None:
+        return fix
+    m, c = grid.posterior(np.array(fix.position) - shift, np.array(fix.cov))
+    return RelativeFix((float(m[0] + shift[0]), float(m[1] + shift[1])),
+                       ((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))), fix.aps_used)
 
 
 def alignment(own: CellMap, peer: CellMap, mean: Array, cov: Array, R: Array) -> Alignment | None:

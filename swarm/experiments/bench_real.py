@@ -96,7 +96,7 @@ def _details(ds: Dataset, out: dict[str, Any]) -> dict[str, Any]:
     """Per-estimate errors and 95 % radii (scored data), beside SPEC's scores."""
     if ds.starts is None:
         return {}
-    res = ReplayResult(out["robots"], out["relative"], {})
+    res = ReplayResult(out["robots"], out["relative"])
     starts = read_starts(ds.starts)
     aps = read_aps(ds.aps) if ds.aps else {}
     ap = [(float(np.hypot(*e)), radius95(c)) for *_, e, c in ap_errors(res, starts, aps)]

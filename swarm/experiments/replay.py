@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from agents.core import AgentCore, finite_fix
-from agents.estimation.alignment import CellMap, alignment, cell_map
+from agents.estimation.alignment import CellMap, aligned_fix, alignment
 from agents.estimation.relative import CHI2_95_2D, FrameView, RelativeFix, inside95, locate_neighbors, rot
 from swarm.errors import DataFileError
 from swarm.experiments.offline import simulate
@@ -49,18 +49,12 @@ def replay_scenario(files: list[Path], base: Scenario, starts: Path | None = Non
 class ReplayResult:
     robots: dict[str, dict[str, Any]]  # SPEC's "robots"
     relative: dict[str, dict[str, dict[str, Any]]]  # SPEC's "relative"
-    frame_headings: dict[str, float]
 
 
 def _aligned(fix: RelativeFix, own: CellMap, peer: CellMap, R: np.ndarray) -> RelativeFix:
     """A start-to-start Eq. 11 fix times the final maps' evidence (cooperative map alignment)."""
-    cov = np.array(fix.cov)
-    grid = alignment(own, peer, np.array(fix.position), cov, R)
-    if grid is None:
-        return fix
-    m, c = grid.posterior(np.array(fix.position), cov)
-    return RelativeFix((float(m[0]), float(m[1])), ((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))),
-                       fix.aps_used)
+    grid = alignment(own, peer, np.array(fix.position), np.array(fix.cov), R)
+    return aligned_fix(grid, fix, np.zeros(2))
 
 
 def _cov3(c: np.ndarray) -> list[float]:
@@ -94,8 +88,7 @@ def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
                                 core.heading.mean, core.heading.var)
         headings[name] = core.heading.mean
     relative: dict[str, dict[str, dict[str, Any]]] = {}
-    maps = {name: cell_map({a: cores[rid].estimator.samples_of(a) for a in cores[rid].estimator.ap_ids})
-            for name, rid in ids.items()}
+    maps = {name: cores[rid].current_map() for name, rid in ids.items()}
     aligned = next(iter(cores.values())).sc.agent.alignment.enabled
     for i, me in views.items():
         peers = {j: v for j, v in views.items() if j != i}
@@ -105,7 +98,7 @@ def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
         relative[i] = {j: {"x": f.position[0], "y": f.position[1],
                            "cov": [f.cov[0][0], f.cov[0][1], f.cov[1][1]]}
                        for j, f in sorted(fixes.items()) if finite_fix(f)}
-    return ReplayResult(robots, relative, headings)
+    return ReplayResult(robots, relative)
 
 
 # ----------------------------------------------------------------------------- scores

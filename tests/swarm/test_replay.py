@@ -61,8 +61,7 @@ def test_scores_against_a_hand_computed_case() -> None:
         robots={"a": {"samples": 5, "aps": {"ap0": {"x": 1.3, "y": 1.4, "cov": [0.25, 0.0, 0.25]}}},
                 "b": {"samples": 5, "aps": {"ap0": {"x": 1.0, "y": 4.0, "cov": [1.0, 0.0, 1.0]}}}},
         relative={"a": {"b": {"x": 2.0, "y": 0.0, "cov": [1.0, 0.0, 1.0]}},
-                  "b": {"a": {"x": 3.0, "y": 6.0, "cov": [4.0, 0.0, 4.0]}}},
-        frame_headings={"a": 0.0, "b": math.pi / 2})
+                  "b": {"a": {"x": 3.0, "y": 6.0, "cov": [4.0, 0.0, 4.0]}}})
     s = scores(res, starts, aps)
     assert s["pairs"] == 2
     # AP errors 0.5 (inside: 0.25/0.25 * 4 = 1 <= 5.99) and 3 (9 > 5.99: outside)
