@@ -25,7 +25,7 @@ from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
-from swarm.messages import Sense, encode
+from swarm.messages import Pose, Sense, encode
 from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.status import serve
@@ -33,6 +33,8 @@ from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session
 
 if TYPE_CHECKING:
     from agents.viz import AgentViz
+    from swarm.ros2.feed import SenseFeed
+    from swarm.ros2.node import EstimatePublisher
 
 log = logging.getLogger("agent")
 GIL_SWITCH_S = 0.001
@@ -53,6 +55,10 @@ class AgentOptions:
     checkpoint: str | None = None  # the journal file; an existing one means a restart: resume from it
     viewer_url: str | None = None  # stream the maps live to this rerun viewer too
     world_timeout_s: float = WORLD_RETURN_S  # how long to wait for a world that died to come back
+    sense: str = "world"  # or "ros2": odometry and RSSI from ROS 2 topics (swarm.ros2.feed)
+    odom_topic: str | None = None  # --sense ros2: default /<robot>/odom
+    rssi_prefix: str | None = None  # --sense ros2: default /<robot>/rssi
+    heading_topic: str | None = None  # --sense ros2: the compass (default: the odometry's yaw)
 
 
 class CpuParts:
@@ -86,6 +92,8 @@ class AgentLoop:
         self.deadline = 0.0
         self.last_counted_seq = 0
         self.viz_tick = -1
+        self.last_odom: Pose | None = None
+        self.ros2: EstimatePublisher | None = None  # ros2.enabled: the estimates as ROS 2 topics too
         self.source: bytes | None = None
         self.cpu_at_first_sense: float | None = None  # start-up (imports, session) excluded
         self.main_cpu_at_first_sense = 0.0
@@ -153,6 +161,7 @@ class AgentLoop:
             self.cpu_at_first_sense = time.process_time()
             self.main_cpu_at_first_sense = time.thread_time()
         self.cpu.mark(None)
+        self.last_odom = msg.odom
         gossip = self.core.on_sense(msg)
         self.cpu.mark("sense")
         if gossip is None:
@@ -190,6 +199,9 @@ class AgentLoop:
         self.cpu.mark("finish")
         self.put("estimate", est)
         self.put("cmd", cmd)
+        if self.ros2 is not None:
+            self.ros2.publish(est, self.last_odom)
+            self.cpu.mark("ros2")
         self.stats["ticks"] += 1
         self.pending = None
 
@@ -219,19 +231,25 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 "cmd": declare_pub(session, keys.cmd(robot)),
                 "map": declare_pub(session, keys.map(robot))}
         estimates = estimate_history(keys, robot, sc.restart.history_ticks)
+        feed = ros2_feed(session, sc, robot, opts) if opts.sense == "ros2" else None
         loop = AgentLoop(core, pubs, opts, viz, estimates,
-                         lambda since: fetch_senses(inbox, session, keys, robot, since))
+                         None if feed else lambda since: fetch_senses(inbox, session, keys, robot, since))
         loop.source = str(session.info.zid()).encode()
+        if sc.ros2.enabled:
+            from swarm.ros2.node import EstimatePublisher
+
+            loop.ros2 = EstimatePublisher(session, sc, robot)
         # a sense wakes the loop; the peers' gossip waits in zenoh until the loop pulls it
-        subs = [session.declare_subscriber(keys.sense(robot), inbox.callback("sense")),
-                declare_pulled(session, keys.all_gossip, remote_only=True),
-                session.declare_subscriber(keys.end, inbox.callback("end")),
-                declare_pulled(session, keys.all_maps, remote_only=True)]
+        gossip_sub = declare_pulled(session, keys.all_gossip, remote_only=True)
+        map_sub = declare_pulled(session, keys.all_maps, remote_only=True)
+        subs = [gossip_sub, map_sub, session.declare_subscriber(keys.end, inbox.callback("end"))]
+        if feed is None:  # a ROS-fed agent hears no world
+            subs.append(session.declare_subscriber(keys.sense(robot), inbox.callback("sense")))
         # real time uses each peer's newest gossip only: older queued ones are not even decoded
-        inbox.pull("gossip", subs[1], latest_only=not core.lockstep)
-        inbox.pull("map", subs[3])
+        inbox.pull("gossip", gossip_sub, latest_only=not core.lockstep)
+        inbox.pull("map", map_sub)
         alive = Liveliness(session, keys)
-        if restarted:  # what the world published while this robot's agent was down
+        if restarted and feed is None:  # what the world published while this robot's agent was down
             recover(core, inbox, session, keys, robot)
         # alive only now: a lockstep world waits for live agents, and this one is ready
         token = session.liveliness().declare_token(keys.alive("agent", robot))
@@ -250,9 +268,12 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 if role == "world":
                     world.on_alive(up)
             # lockstep, waiting for the peers' gossip of a tick: poll it briskly
-            got = inbox.take(timeout=LOCKSTEP_POLL_S if loop.pending is not None else IDLE_POLL_S)
+            busy = loop.pending is not None or (feed is not None and feed.pending > 0)
+            got = inbox.take(timeout=LOCKSTEP_POLL_S if busy else IDLE_POLL_S)
             loop.cpu.mark(None)
             msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
+            if feed is not None:
+                msgs += [("sense", m) for m in feed_take(feed, loop)]
             loop.cpu.mark("receive")
             world.ended |= any(c == "end" for c, _ in msgs)
             loop.on_messages(msgs)  # type: ignore[arg-type]
@@ -260,6 +281,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
             if world.gave_up():
                 exit_code = 1
                 break
+            if feed is not None and loop.pending is None and core.tick >= sc.ticks - 1:
+                break  # a ROS-fed agent has no world to end the run: it ends after the scenario's ticks
             if world.finished and not msgs and inbox.pending == 0:
                 if loop.pending is not None:
                     loop.deadline = 0.0  # no more gossip will come for it
@@ -275,6 +298,12 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                               "gossip_dropped": core.gossip_dropped, "estimate_queries": estimates.answered,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
                               "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
+        if feed is not None:
+            stats |= {"ros2_received": feed.received, "ros2_rejected": dict(feed.rejected)}
+            feed.close()
+        if loop.ros2 is not None:
+            stats["ros2_sent"] = loop.ros2.node.sent
+            loop.ros2.close()
         write_stats(opts.stats_file, stats)
         log.info("agent %s done: %s", robot, stats)
         token.undeclare()
@@ -289,6 +318,25 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     if viz is not None:
         viz.close()
     return exit_code
+
+
+def ros2_feed(session: object, sc: Scenario, robot: str, opts: AgentOptions) -> SenseFeed:
+    """``--sense ros2``: the robot's odometry and RSSI topics (SPEC section 7's defaults)."""
+    from swarm.ros2.feed import SenseFeed
+    from swarm.ros2.names import default_odom_topic, default_rssi_prefix
+
+    return SenseFeed(session, sc, robot, opts.odom_topic or default_odom_topic(robot),  # type: ignore[arg-type]
+                     opts.rssi_prefix or default_rssi_prefix(robot), opts.heading_topic)
+
+
+def feed_take(feed: SenseFeed, loop: AgentLoop) -> list[Sense]:
+    """Senses from ROS 2: in lockstep one tick at a time (the next only once the last is
+    estimated, as the world would pace it), in real time all that came."""
+    if loop.ros2 is not None and feed.origin_ns is not None:
+        loop.ros2.origin_ns = feed.origin_ns  # stamps out as the robot's own clock
+    if not loop.core.lockstep:
+        return feed.take(None)
+    return feed.take(1) if loop.pending is None else []
 
 
 def refit_cpu(ms: list[float]) -> dict[str, float]:

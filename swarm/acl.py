@@ -69,8 +69,19 @@ def _node(name: str, puts: list[str], hears: list[str], token: str, keys: KeySpa
     return rules
 
 
-def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
-    """The ``access_control`` section of the router's zenoh config."""
+def _ros2_rules(name: str, domain: int, namespace: str, robot: str) -> list[dict[str, Any]]:
+    """``ros2.enabled``: agent ``robot`` also publishes its ROS 2 topics (``<domain>/<namespace>/
+    <robot>/**``) and declares their rmw_zenoh liveliness tokens (of its own topics only)."""
+    puts = [f"{domain}/{namespace}/{robot}/**"]
+    tokens = [f"@ros2_lv/{domain}/*/*/*/NN/%/%{namespace}/{robot}",
+              f"@ros2_lv/{domain}/*/*/*/MP/%/%{namespace}/{robot}/%{namespace}%{robot}%$*/*/*/*"]
+    return [_rule(f"{name}-ros2-put", ["put"], ["ingress"], puts),
+            _rule(f"{name}-ros2-token", ["liveliness_token"], ["ingress"], tokens)]
+
+
+def access_control(keys: KeySpace, robots: list[str], ros2: tuple[int, str] | None = None) -> dict[str, Any]:
+    """The ``access_control`` section of the router's zenoh config; ``ros2``: ``(domain,
+    namespace)`` when the agents publish ROS 2 topics too."""
     ns = keys.ns
     nodes: dict[str, tuple[list[str], list[str], str]] = {
         common_name("world", NODE_IDS["world"]): ([f"{ns}/world/**"], [keys.all_cmds],
@@ -102,6 +113,8 @@ def access_control(keys: KeySpace, robots: list[str]) -> dict[str, Any]:
     for name, (puts, hears, token) in nodes.items():
         asks, answers, wildcards = queries.get(name, ([], [], ()))
         mine = _node(name, puts, hears, token, keys) + _queries(name, asks, answers, keys, wildcards)
+        if ros2 is not None and name.startswith("agent-"):
+            mine += _ros2_rules(name, *ros2, name.removeprefix("agent-"))
         rules += mine
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})

@@ -78,6 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="real time: refit worker CPU per sample, ms (default 1.0; swarm run shares the machine)")
     a.add_argument("--checkpoint", metavar="FILE",
                    help="journal samples to FILE as they come; if FILE exists, resume from it (a restart)")
+    a.add_argument("--sense", choices=["world", "ros2"], default="world",
+                   help="where the robot's odometry and RSSI come from (ros2: ROS 2 topics via rmw_zenoh)")
+    a.add_argument("--odom-topic", metavar="T", help="--sense ros2: nav_msgs/msg/Odometry topic (default /<ID>/odom)")
+    a.add_argument("--rssi-topic-prefix", metavar="P",
+                   help="--sense ros2: std_msgs/msg/Float32 RSSI on P/<ap> (default /<ID>/rssi)")
+    a.add_argument("--heading-topic", metavar="T",
+                   help="--sense ros2: std_msgs/msg/Float32 compass, rad (default: the odometry's yaw)")
     lg = sub.add_parser("logger", help="record truth and estimates to a run folder")
     _net_args(lg)
     lg.add_argument("--out", type=Path, required=True)
@@ -232,7 +239,10 @@ def dispatch(args: argparse.Namespace) -> int:
                                                            stats_file=args.stats, rrd=args.rrd,
                                                            recording_id=args.recording_id,
                                                            refit_budget_ms=args.refit_budget,
-                                                           checkpoint=args.checkpoint, viewer_url=args.viewer_url))
+                                                           checkpoint=args.checkpoint, viewer_url=args.viewer_url,
+                                                           sense=args.sense, odom_topic=args.odom_topic,
+                                                           rssi_prefix=args.rssi_topic_prefix,
+                                                           heading_topic=args.heading_topic))
     if cmd == "logger":
         from swarm.logger import LoggerOptions
         from swarm.logger import main as logger_main

@@ -18,7 +18,8 @@ def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     stop = install_stop_handlers()
     keys = KeySpace(sc.ns_name)
     # a secure run: this router is where access control is enforced (swarm.acl)
-    extra = {"access_control": access_control(keys, sc.robots.ids)} if ep.tls is not None else {}
+    ros2 = (sc.ros2.domain_id, sc.ros2_namespace) if sc.ros2.enabled else None
+    extra = {"access_control": access_control(keys, sc.robots.ids, ros2)} if ep.tls is not None else {}
     with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file,
                                 extra=extra, tls=ep.tls)) as s:
         token = s.liveliness().declare_token(keys.alive("router", "z0"))

@@ -245,6 +245,16 @@ class WorldConfig(_Frozen):
     recording: RecordingConfig | None = None
 
 
+class Ros2Config(_Frozen):
+    """ROS 2 through rmw_zenoh's wire format, no bridge (SPEC section 7): every agent also
+    publishes its odometry, AP and neighbour estimates as ROS 2 topics under ``/<namespace>``
+    (null: the scenario's key-space name, ``-`` -> ``_``) in ROS domain ``domain_id``."""
+
+    enabled: bool = False
+    domain_id: Annotated[int, Field(ge=0, le=232)] = 0  # ROS_DOMAIN_ID's range
+    namespace: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", max_length=64)] | None = None
+
+
 class Scenario(_Frozen):
     name: Annotated[str, Field(pattern=r"^[a-z0-9_-]+$", min_length=1, max_length=64)]
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 7
@@ -266,6 +276,7 @@ class Scenario(_Frozen):
     restart: Restart = Restart()
     security: Security = Security()
     world: WorldConfig = WorldConfig()
+    ros2: Ros2Config = Ros2Config()
 
     @model_validator(mode="before")
     @classmethod
@@ -319,6 +330,13 @@ class Scenario(_Frozen):
     def ns_name(self) -> str:
         """The key space's name: ``network.namespace``, or the scenario's name."""
         return self.network.namespace or self.name
+
+    @property
+    def ros2_namespace(self) -> str:
+        """The ROS 2 namespace of the run's topics (without the leading ``/``)."""
+        from swarm.ros2.names import ros_name  # the ROS 2 layer only where it is asked for
+
+        return self.ros2.namespace or ros_name(self.ns_name)
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json", by_alias=True), sort_keys=False)

@@ -142,10 +142,10 @@ def declare_pulled(session: zenoh.Session, key: str, capacity: int = FIFO_CAPACI
     return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity), allowed_origin=origin)
 
 
-def declare_pub(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """A reliable, blocking JSON publisher (control traffic: never dropped silently)."""
+def declare_pub(session: zenoh.Session, key: str, encoding: zenoh.Encoding = JSON) -> zenoh.Publisher:
+    """A reliable, blocking publisher, JSON unless told (control traffic: never dropped silently)."""
     return session.declare_publisher(
-        key, encoding=JSON, congestion_control=CONGESTION, reliability=RELIABILITY
+        key, encoding=encoding, congestion_control=CONGESTION, reliability=RELIABILITY
     )
 
 
