@@ -49,13 +49,17 @@ class SenseFeed:
         self._lock = threading.Lock()
         self._warn = RateLimitedLog(log)
         d = sc.ros2.domain_id
-        self._subs = [session.declare_subscriber(wire.topic_key_any_hash(d, odom_topic, wire.ODOMETRY), self._on_odom)]
-        for ap in (a.id for a in sc.access_points):
-            key = wire.topic_key_any_hash(d, f"{rssi_prefix.rstrip('/')}/{ap}", wire.FLOAT32)
-            self._subs.append(session.declare_subscriber(key, self._rssi_callback(ap)))
+        topics = [(odom_topic, wire.ODOMETRY, self._on_odom)]
+        topics += [(f"{rssi_prefix.rstrip('/')}/{ap.id}", wire.FLOAT32, self._rssi_callback(ap.id))
+                   for ap in sc.access_points]
         if heading_topic is not None:
-            key = wire.topic_key_any_hash(d, heading_topic, wire.FLOAT32)
-            self._subs.append(session.declare_subscriber(key, self._on_heading))
+            topics.append((heading_topic, wire.FLOAT32, self._on_heading))
+        # called on zenoh's own thread (not one Python thread per subscriber, zenoh-python's
+        # default): samples of different topics keep the order they were sent in, which is what
+        # ties each RSSI reading to the odometry that follows it
+        self._subs = [session.declare_subscriber(wire.topic_key_any_hash(d, topic, msgtype),
+                                                 zenoh.handlers.Callback(fn, indirect=False))
+                      for topic, msgtype, fn in topics]
 
     def _decode(self, sample: Any, msgtype: str) -> Any | None:
         self.received += 1

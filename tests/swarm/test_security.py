@@ -20,6 +20,7 @@ from swarm.keys import KeySpace
 from swarm.status import collect, serve
 from swarm.transport import Endpoints, free_tcp_locator, make_config, query_all
 from tests.conftest import SCENARIOS
+from tests.procs import wait_listening
 
 PAPER = SCENARIOS / "paper_3robots.yaml"
 KEYS = KeySpace("paper-3robots")
@@ -65,29 +66,13 @@ def secure_router(tmp_path_factory) -> Iterator[tuple[str, Path]]:
     log = (folder / "router.log").open("w")
     proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", str(PAPER), "--set", "security.tls=true",
                              "--certs", str(folder), "--listen", entry], stdout=log, stderr=subprocess.STDOUT)
-    _wait_listening(entry, proc)  # a loaded machine starts the router slower than a join times out
+    wait_listening(entry, proc)  # a loaded machine starts the router slower than a join times out
     try:
         yield entry, folder
     finally:
         proc.terminate()
         proc.wait(timeout=20)
         log.close()
-
-
-def _wait_listening(entry: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the router's TCP port accepts a connection (or it died)."""
-    import socket
-    import time
-
-    host, port = entry[4:].rsplit(":", 1)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout and proc.poll() is None:
-        try:
-            socket.create_connection((host, int(port)), timeout=1.0).close()
-            return
-        except OSError:
-            time.sleep(0.1)
-    raise AssertionError(f"router on {entry}: expected it listening within {timeout} s, got exit {proc.poll()}")
 
 
 def _session(entry: str, files: object | None) -> zenoh.Session:
