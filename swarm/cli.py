@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="write summary.json for a run folder and print the table")
     ev.add_argument("run_dir", type=Path)
     ev.add_argument("--json", action="store_true", help="print summary.json instead of the table")
+    ex = sub.add_parser("export", help="a run folder as a rosbag2 (MCAP) for ROS 2 tools (SPEC section 7)")
+    ex.add_argument("run_dir", type=Path)
+    ex.add_argument("--out", type=Path, help="the bag folder to create (default RUN_DIR/rosbag2)")
     rp = sub.add_parser("replay", help="run every robot's estimator over a recording (SPEC section 6)")
     rp.add_argument("files", nargs="+", type=Path, help="the recording's CSV files")
     rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -210,6 +213,10 @@ def dispatch(args: argparse.Namespace) -> int:
         from swarm.experiments.bench import main as bench_main
 
         return bench_main(args)
+    if cmd == "export":
+        from swarm.ros2.export import main as export_main
+
+        return export_main(args.run_dir, args.out)
     if cmd == "replay":
         from swarm.experiments.replay import main as replay_main
 

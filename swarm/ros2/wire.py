@@ -18,6 +18,7 @@ import functools
 import hashlib
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -169,14 +170,16 @@ def float32(value: float) -> Any:
     return _T[FLOAT32](data=float(value))
 
 
-def tf(stamp_ns: int, poses: dict[str, tuple[float, float, float]], parent: str = "world") -> Any:
-    """One ``tf2_msgs/TFMessage`` with ``parent -> <robot>/base_link`` for every robot."""
+def tf(stamp_ns: int, poses: dict[str, tuple[float, float, float]], parent: str = "world",
+       child: Callable[[str], str] = base_frame) -> Any:
+    """One ``tf2_msgs/TFMessage`` with ``parent -> child(robot)`` (default ``<robot>/base_link``)
+    for every robot."""
     out = []
     for robot, (x, y, theta) in poses.items():
         shift = _T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=0.0)
         tr = _T["geometry_msgs/msg/Transform"](translation=shift, rotation=_quaternion(theta))
         out.append(_T["geometry_msgs/msg/TransformStamped"](header=_header(stamp_ns, parent),
-                                                            child_frame_id=base_frame(robot), transform=tr))
+                                                            child_frame_id=child(robot), transform=tr))
     return _T[TF](transforms=out)
 
 

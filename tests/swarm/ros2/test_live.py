@@ -192,5 +192,6 @@ def test_agents_fed_only_through_ros2_topics_give_the_runs_ap_estimates(router: 
             m = wire.decode(payload, wire.POSE_COV)
             assert round((m.header.stamp.sec + m.header.stamp.nanosec / 1e9) / DT) == int(row["tick"])
             worst = max(worst, abs(m.pose.pose.position.x - float(row["x"])), abs(m.pose.pose.position.y - float(row["y"])))
-    # Float32 RSSI (ROS's message) rounds the run's float64 readings by < 1e-5 dB
+    # equal: Float32 RSSI (ROS 2's message) moves a reading by < 1e-5 dB, and an estimate goes out
+    # rounded to 0.1 mm (deterministic for the seed)
     assert worst == 0.0, worst
