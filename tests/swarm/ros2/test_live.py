@@ -3,29 +3,19 @@ and outside zenoh sessions that know nothing of the agents' code but rmw_zenoh's
 
 from __future__ import annotations
 
-import csv
 import threading
 from collections import defaultdict
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
 
 from swarm.ros2 import wire
-from swarm.transport import Endpoints, free_tcp_locator, make_config
-from tests.conftest import SCENARIOS
-from tests.procs import start, stop_all, wait_listening
+from swarm.transport import Endpoints, make_config
+from tests.procs import start, stop_all
+from tests.swarm.ros2.conftest import DT, NS2, PAPER, SETS, TICKS, client, read_rows, wait_alive
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
-PAPER = SCENARIOS / "paper_3robots.yaml"
-TICKS = 40
-SETS = ["--set", f"ticks={TICKS}", "--set", "metrics.warmup_ticks=5", "--set", "network.mode=client",
-        "--set", "ros2.enabled=true"]
-NS2 = "paper_3robots"
-DT = 0.033
-
-
 class Probe:
     """An outside client of the router: every ROS 2 sample of domain 0 and every rmw_zenoh
     liveliness token, as heard."""
@@ -54,36 +44,16 @@ class Probe:
         self.session.close()
 
 
-@pytest.fixture
-def router(tmp_path: Path) -> Iterator[str]:
-    entry = free_tcp_locator()
-    proc = start(["router", str(PAPER), *SETS, "--listen", entry], tmp_path / "router.log")
-    try:
-        wait_listening(entry, proc)
-        yield entry
-    finally:
-        stop_all([proc])
-
-
-def _client(entry: str) -> list[str]:
-    return ["--mode", "client", "--connect", entry, "--listen-none"]
-
-
-def _rows(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def test_agents_publish_rmw_zenoh_topics_an_outside_session_decodes(router: str, tmp_path: Path) -> None:
     probe = Probe(router)
     out = tmp_path / "run"
     out.mkdir()
     scen = [str(PAPER), *SETS]
-    procs = [start(["agent", *scen, "--robot", f"r{k}", *_client(router)], tmp_path / f"agent-r{k}.log")
+    procs = [start(["agent", *scen, "--robot", f"r{k}", *client(router)], tmp_path / f"agent-r{k}.log")
              for k in range(3)]
     try:
-        procs.append(start(["logger", *scen, "--out", str(out), *_client(router)], tmp_path / "logger.log"))
-        world = start(["world", *scen, *_client(router), "--wait-logger"], tmp_path / "world.log")
+        procs.append(start(["logger", *scen, "--out", str(out), *client(router)], tmp_path / "logger.log"))
+        world = start(["world", *scen, *client(router), "--wait-logger"], tmp_path / "world.log")
         procs.append(world)
         assert world.wait(timeout=400) == 0, (tmp_path / "world.log").read_text()[-2000:]
         for p in procs:
@@ -96,7 +66,7 @@ def test_agents_publish_rmw_zenoh_topics_an_outside_session_decodes(router: str,
            "RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e")
     assert wire.topic_key(0, topic, wire.POSE_COV) == key
     got = probe.samples[key]
-    rows = [r for r in _rows(out / "estimates.csv") if r["observer"] == "r0" and r["target"] == "r1"]
+    rows = [r for r in read_rows(out / "estimates.csv") if r["observer"] == "r0" and r["target"] == "r1"]
     assert len(got) == len(rows) > TICKS // 2
     seqs, gids = [], set()
     for (payload, att), row in zip(got, rows, strict=True):
@@ -116,7 +86,7 @@ def test_agents_publish_rmw_zenoh_topics_an_outside_session_decodes(router: str,
     assert seqs == list(range(1, len(rows) + 1)) and len(gids) == 1
     # odometry and every AP estimate too, one sample per tick of the run
     assert len(probe.samples[wire.topic_key(0, f"/{NS2}/r2/odom", wire.ODOMETRY)]) == TICKS
-    aps = [r for r in _rows(out / "ap_estimates.csv") if r["robot"] == "r1"]
+    aps = [r for r in read_rows(out / "ap_estimates.csv") if r["robot"] == "r1"]
     assert len(probe.samples[wire.topic_key(0, f"/{NS2}/r1/ap/ap0", wire.POSE_COV)]) == len(aps)
     nodes = [t for t in probe.tokens if t.endswith(f"/NN/%/%{NS2}/r0")]
     assert len(nodes) == 1
@@ -127,27 +97,13 @@ def test_agents_publish_rmw_zenoh_topics_an_outside_session_decodes(router: str,
     assert pubs[0].endswith(f"/{wire.dds_type(wire.POSE_COV)}/{wire.type_hash(wire.POSE_COV)}/{wire.DEFAULT_QOS}")
 
 
-def _wait_alive(session: zenoh.Session, robots: list[str], timeout: float = 120.0) -> None:
-    """Until every agent's liveliness token is up (each declares it after its subscriptions)."""
-    import time
-
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        got = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in session.liveliness().get("swarm/paper-3robots/alive/agent/*")
-               if r.ok is not None}
-        if set(robots) <= got:
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"agents {robots}: expected alive within {timeout} s")
-
-
 def _play_sense_csv(session: zenoh.Session, sense_csv: Path) -> None:
     """A run's ``sense.csv`` as a robot's ROS 2 drivers would publish it: per tick and robot each
     AP's RSSI (Float32), the compass (Float32) and then the odometry stamped tick x dt."""
     from swarm.ros2.node import Ros2Node
 
     by_tick: dict[int, dict[str, list[dict[str, str]]]] = defaultdict(lambda: defaultdict(list))
-    for r in _rows(sense_csv):
+    for r in read_rows(sense_csv):
         by_tick[int(r["tick"])][r["robot"]].append(r)
     nodes: dict[str, Ros2Node] = {}
     for tick in sorted(by_tick):
@@ -173,10 +129,10 @@ def test_agents_fed_only_through_ros2_topics_give_the_runs_ap_estimates(router: 
     probe = Probe(router)
     scen = [str(PAPER), *SETS]
     robots = ["r0", "r1", "r2"]
-    procs = [start(["agent", *scen, "--robot", r, *_client(router), "--sense", "ros2", "--heading-topic",
+    procs = [start(["agent", *scen, "--robot", r, *client(router), "--sense", "ros2", "--heading-topic",
                     f"/{r}/heading"], tmp_path / f"agent-{r}.log") for r in robots]
     try:
-        _wait_alive(probe.session, robots)
+        wait_alive(probe.session, robots)
         _play_sense_csv(probe.session, ref / "sense.csv")
         for r, p in zip(robots, procs, strict=True):
             assert p.wait(timeout=400) == 0, (tmp_path / f"agent-{r}.log").read_text()[-2000:]
@@ -185,7 +141,7 @@ def test_agents_fed_only_through_ros2_topics_give_the_runs_ap_estimates(router: 
         probe.close()
     worst = 0.0
     for r in robots:
-        want = [row for row in _rows(ref / "ap_estimates.csv") if row["robot"] == r]
+        want = [row for row in read_rows(ref / "ap_estimates.csv") if row["robot"] == r]
         got = probe.samples[wire.topic_key(0, f"/{NS2}/{r}/ap/ap0", wire.POSE_COV)]
         assert len(got) == len(want) > TICKS // 2
         for (payload, _), row in zip(got, want, strict=True):
