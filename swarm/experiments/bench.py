@@ -102,7 +102,7 @@ def format_core(res: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5, "load": 1}
+DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5, "load": 1, "ros2": 3}
 
 
 def _header(exp: str, seeds: list[int], extra: str = "") -> str:
@@ -176,6 +176,12 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
         bench_load.report(bench_load.run(folder, seeds), folder, _header(exp, seeds, (
             " Each trial is one `swarm run ... --set clock=realtime` alone on the machine; per-agent "
             "numbers come from the agents' own stats files (start-up excluded).")))
+    elif exp == "ros2":
+        from swarm.experiments import bench_ros2
+
+        bench_ros2.report(bench_ros2.run(folder, seeds), folder, _header(exp, seeds, (
+            " Each trial is one lockstep `swarm run` of scenarios/scale_6x5_10robots.yaml (10 robots, 300 "
+            "ticks) with ros2.enabled off, then on; per-agent numbers from the agents' stats files.")))
     elif exp == "rendezvous":
         rep.report_rendezvous(bench_runs.rendezvous(folder, seeds), folder,
                               _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/rendezvous.yaml` "
