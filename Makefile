@@ -36,6 +36,7 @@ bench-all: $(STAMP)
 	$(BIN)/swarm bench rendezvous --trials 5
 	$(BIN)/swarm bench scalability --trials 3
 	$(BIN)/swarm bench real
+	$(BIN)/swarm bench ros2 --trials 3
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -21,10 +21,12 @@ from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix,
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
+from agents.estimation.trust import map_misfit, misfit_outliers, screen_channels
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
-from swarm.faults import gossip_at, silent
+from agents.trust import TrustBook
+from swarm.faults import REPLAY_LAG_TICKS, gossip_at, replayed, silent, tampered
 from swarm.messages import (
     ApEstimate,
     ChannelSummary,
@@ -139,6 +141,12 @@ class AgentCore:
         self._aligned: dict[str, tuple[int, int, Alignment | None]] = {}  # peer -> (its map tick, own, grid)
         self._map_ticks: dict[tuple[int, int], int | None] = {}  # (robot, period start) -> its map's tick
         self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
+        self.trust = TrustBook(robot)
+        self._judged: tuple[tuple[str, int], ...] = ()  # the peers' map ticks last judged
+        self.byzantine = (scenario.faults.byzantine if scenario.faults.byzantine is not None
+                          and scenario.faults.byzantine.robot == robot else None)  # this agent lies (a test)
+        ax, ay = scenario.arena.x, scenario.arena.y
+        self.suspect_var = ((ax[1] - ax[0]) ** 2 + (ay[1] - ay[0]) ** 2) / 4.0  # (half the diagonal)^2
 
     # ---------------------------------------------------------------- sensing
     def on_sense(self, s: Sense) -> Gossip | None:
@@ -163,7 +171,8 @@ class AgentCore:
                               pose=pose, frame_heading=round(self.heading.mean, 5),
                               channel=self._channel_dict())
         self._made[s.tick] = self._gossip  # kept while a delayed send may still want it
-        for t in [t for t in self._made if t < s.tick - self.sc.faults.gossip_delay_ticks]:
+        keep = max(self.sc.faults.gossip_delay_ticks, REPLAY_LAG_TICKS if self.byzantine else 0)
+        for t in [t for t in self._made if t < s.tick - keep]:
             del self._made[t]
         if self.journal is not None:  # before the gossip leaves: a checkpoint's seq is never behind
             self.journal.tick(s if fresh else None, self.seq)
@@ -174,16 +183,26 @@ class AgentCore:
         """Whether this tick's gossip is sent (always in lockstep)."""
         return (tick + self.index) % self.gossip_every == 0
 
-    def outgoing(self, tick: int) -> Gossip | None:
+    def outgoing(self, tick: int) -> list[Gossip]:
         """The gossip to publish at ``tick``: this tick's, or with ``faults.gossip_delay_ticks`` an
-        older one; None when the fault model drops it or the real-time budget skips the tick."""
+        older one; none when the fault model drops it or the real-time budget skips the tick. A
+        byzantine robot's (``faults.byzantine``) is altered as it leaves, a replay follows it."""
         if not self.gossip_due(tick):
-            return None
+            return []
         made = gossip_at(self.sc, self.index, tick)
         if made is None:
             self.gossip_dropped += 1
-            return None
-        return self._made.get(made)
+            return []
+        g = self._made.get(made)
+        if g is None:
+            return []
+        if self.byzantine is None:
+            return [g]
+        out = [tampered(self.byzantine, g)]
+        if (old := replayed(self.byzantine, self._made, made, self.seq + 1)) is not None:
+            self.seq += 1
+            out.append(old)
+        return out
 
     def absorb(self, s: Sense, recovered: bool = False) -> bool:
         """Real time, behind: learn from tick ``s.tick``'s sample but neither estimate nor gossip
@@ -254,14 +273,22 @@ class AgentCore:
         return est, channel
 
     def _channel_prior(self, ap: str) -> Gaussian2:
-        """The base prior times every peer's latest own-evidence summary for ``ap``."""
-        own = []
+        """The base prior times the latest own-evidence summary for ``ap`` of every peer whose
+        summary agrees with the others' and this robot's own evidence (robust fusion)."""
+        peers = {}
         for rid in sorted(self.peers):
             g = self.peers[rid].latest
             if g is not None and g.channel and ap in g.channel:
                 c = g.channel[ap]
-                own.append(Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info)))))
-        return fused_prior(own) if own else BASE_PRIOR
+                peers[rid] = Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info))))
+        if not peers:
+            return BASE_PRIOR
+        fix = self.fixes.get(ap)
+        mine = fix.posterior.own_beta if fix is not None and fix.posterior is not None else None
+        kept, rejected = screen_channels(mine, peers)
+        for rid, d2 in rejected.items():
+            self.trust.fail(rid, "channel", f"{ap} summary {d2:.0f} (chi-square 2) from the others'")
+        return fused_prior([peers[r] for r in kept]) if kept else BASE_PRIOR
 
     # ---------------------------------------------------------------- map summaries
     def _map_tick_of_period(self, robot_index: int, period_start: int) -> int | None:
@@ -364,6 +391,10 @@ class AgentCore:
         if peer.latest is not None and g.seq <= peer.latest.seq:
             self.ignored += 1
             return False
+        if peer.latest is not None and g.tick < peer.latest.tick:
+            # a fresh seq on an older tick: a replay (a restarted agent resumes above both)
+            self.trust.fail(g.robot, "replay", f"seq {g.seq} for tick {g.tick} after tick {peer.latest.tick}")
+            return False
         peer.latest = g
         peer.by_tick[g.tick] = g
         if len(peer.by_tick) > HISTORY_TICKS:
@@ -415,10 +446,12 @@ class AgentCore:
                                 (g.pose.x, g.pose.y), g.frame_heading) for rid, g in gossip.items()}
         fixes = locate_neighbors(me, views) if me.ap else {}
         fixes = {rid: self._align(rid, f, gossip[rid], tick) for rid, f in fixes.items()}
+        self._judge_ap_claims(gossip, tick)
         # built without re-validation (N-1 of them every tick): Eq. 11 of validated, finite inputs
         # is finite, and a non-finite result is dropped here rather than sent
         neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1],
-                                                   cov=self._aged(f.cov, tick - gossip[rid].tick),
+                                                   cov=self._distrusted(rid, self._aged(f.cov,
+                                                                                         tick - gossip[rid].tick)),
                                                    age_ticks=max(0, tick - gossip[rid].tick))
                      for rid in sorted(fixes) if finite_fix(f := fixes[rid])}
         linear, angular = self._behave(neighbors)
@@ -429,6 +462,40 @@ class AgentCore:
         cmd = Cmd(v=1, robot=self.robot, tick=tick, linear=linear, angular=angular)
         self._result = (est, cmd)
         return self._result
+
+    def _judge_ap_claims(self, gossip: dict[str, Gossip], tick: int) -> None:
+        """Each robot's AP claim against its own map summary, once per new map (robust fusion): a
+        peer whose claim its own readings do not support, as every robot's do, fails the check."""
+        maps = {rid: pm for rid in gossip if (pm := self._peer_map(rid, tick)) is not None}
+        key = tuple(sorted((rid, t) for rid, (t, _) in maps.items()))
+        if not maps or key == self._judged or self.own_map is None:
+            return
+        self._judged = key
+        for ap in self.estimator.ap_ids:
+            f = self.fixes.get(ap)
+            if f is None or not f.ready:
+                continue
+            eta = float((f.posterior.own_beta if f.posterior is not None else BASE_PRIOR).mean[1])
+            claims = {self.robot: (self.own_map, np.array([f.x, f.y]))}
+            claims |= {rid: (cm, np.array([gossip[rid].ap[ap].x, gossip[rid].ap[ap].y]))
+                       for rid, (_, cm) in maps.items() if ap in gossip[rid].ap}
+            misfits = {}
+            for rid, (cm, at) in claims.items():
+                if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],
+                                                     at, eta)) is not None:
+                    misfits[rid] = v
+            for rid, v in misfit_outliers(misfits).items():
+                if rid != self.robot:
+                    self.trust.fail(rid, "ap_claim", f"{ap} estimate {v:.1f} dB off its own map "
+                                    f"(median robot {float(np.median(list(misfits.values()))):.1f} dB)")
+
+    def _distrusted(self, rid: str, cov: Sym2) -> Sym2:
+        """A peer named for an AP claim its own map contradicts: its Eq. 11 estimate says so (it may
+        be anywhere in the arena)."""
+        if not self.trust.named(rid, "ap_claim"):
+            return cov
+        v = self.suspect_var
+        return ((cov[0][0] + v, cov[0][1]), (cov[1][0], cov[1][1] + v))
 
     def _aged(self, cov: Sym2, age: int) -> Sym2:
         """A neighbour's covariance widened for the ticks since its pose was sent: it may have

@@ -32,6 +32,8 @@ from swarm.status import serve
 from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session, query_all
 
 if TYPE_CHECKING:
+    import zenoh
+
     from agents.viz import AgentViz
     from swarm.ros2.feed import SenseFeed
     from swarm.ros2.node import EstimatePublisher
@@ -170,12 +172,12 @@ class AgentLoop:
         if summary is not None:
             self.stats["map_bytes"] += self.put("map", summary)
             self.stats["map_count"] += 1
-        out = self.core.outgoing(msg.tick)  # faults and the real-time budget decide what goes out
-        size = self.put("gossip", out) if out is not None else 0
-        if out is not None and out.seq > self.last_counted_seq:
-            self.last_counted_seq = out.seq
-            self.stats["gossip_bytes"] += size
-            self.stats["gossip_count"] += 1
+        for out in self.core.outgoing(msg.tick):  # faults and the real-time budget decide what goes out
+            size = self.put("gossip", out)
+            if out.seq > self.last_counted_seq:
+                self.last_counted_seq = out.seq
+                self.stats["gossip_bytes"] += size
+                self.stats["gossip_count"] += 1
         if self.viz is not None and msg.tick % self.opts.map_every == 0 and msg.tick > self.viz_tick:
             self.viz_tick = msg.tick
             self.viz.log(msg.tick, self.core)
@@ -296,6 +298,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
                               "resumed_samples": resumed, "recovered_samples": core.recovered,
                               "gossip_dropped": core.gossip_dropped, "estimate_queries": estimates.answered,
+                              "suspect_peers": sorted(core.trust.suspects), "trust_failures": core.trust.failed,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
                               "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
         if feed is not None:
@@ -320,12 +323,12 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     return exit_code
 
 
-def ros2_feed(session: object, sc: Scenario, robot: str, opts: AgentOptions) -> SenseFeed:
+def ros2_feed(session: zenoh.Session, sc: Scenario, robot: str, opts: AgentOptions) -> SenseFeed:
     """``--sense ros2``: the robot's odometry and RSSI topics (SPEC section 7's defaults)."""
     from swarm.ros2.feed import SenseFeed
     from swarm.ros2.names import default_odom_topic, default_rssi_prefix
 
-    return SenseFeed(session, sc, robot, opts.odom_topic or default_odom_topic(robot),  # type: ignore[arg-type]
+    return SenseFeed(session, sc, robot, opts.odom_topic or default_odom_topic(robot),
                      opts.rssi_prefix or default_rssi_prefix(robot), opts.heading_topic)
 
 

@@ -147,7 +147,7 @@ def collect_stats(run: Path) -> dict[str, Any]:
     stats: dict[str, Any] = {"messages": {"sent": 0, "received": 0, "rejected": 0}, "deadline_misses": 0,
                              "overruns": 0, "skipped_ticks": 0, "gossip_bytes": 0, "gossip_count": 0,
                              "second_sources": 0, "gossip_dropped": 0, "senses_dropped": 0, "agent_samples": {},
-                             "cpu_s": {}, "rss_mb": {}}
+                             "cpu_s": {}, "rss_mb": {}, "suspects": {}}
     for f in sorted((run / "logs").glob("*.stats.json")):
         name = f.name.removesuffix(".stats.json")
         d = json.loads(f.read_text())
@@ -166,7 +166,14 @@ def collect_stats(run: Path) -> dict[str, Any]:
             stats["world"] = d
         if name.startswith("agent-") and "samples" in d:
             stats["agent_samples"][name.removeprefix("agent-")] = int(d["samples"])
+        if name.startswith("agent-"):
+            stats["suspects"][name.removeprefix("agent-")] = list(d.get("suspect_peers", []))
     return stats
+
+
+def suspect_peers(named: dict[str, list[str]]) -> list[str]:
+    """Every robot some agent named a suspect, in natural order."""
+    return sorted({p for peers in named.values() for p in peers}, key=lambda r: int(r[1:]))
 
 
 def samples_lost(run: Path, learnt: dict[str, int]) -> int | None:
@@ -201,6 +208,8 @@ def summarize(run: Path) -> dict[str, Any]:
     summary["faults_injected"] = {"gossip_dropped": st["gossip_dropped"], "senses_dropped": st["senses_dropped"]}
     summary["restarts"] = int(st.get("launcher", {}).get("restarts", 0))
     summary["samples_lost"] = samples_lost(run, st["agent_samples"])
+    # beyond SPEC: the peers some agent named for gossip that failed its checks (robust fusion)
+    summary["suspect_peers"] = suspect_peers(st["suspects"])
     if "startup_s" in st.get("launcher", {}):
         summary["startup_s"] = st["launcher"]["startup_s"]  # beyond SPEC: launch to every agent alive
     return summary

@@ -13,12 +13,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm.messages import Sense
+from swarm.messages import Gossip, Sense
 from swarm.recordings import recorded_at
-from swarm.scenario import Faults, Scenario
+from swarm.scenario import Byzantine, Faults, Scenario
 
 SENSE_STREAM = 101
 GOSSIP_STREAM = 102
+REPLAY_LAG_TICKS = 20  # faults.byzantine.replay: how old the replayed gossip is
 
 
 @functools.lru_cache(maxsize=65536)  # a lockstep agent asks again at every poll while it waits
@@ -60,3 +61,20 @@ def gossip_at(sc: Scenario, robot: int, tick: int) -> int | None:
 def delivered_senses(senses: list[Sense], sc: Scenario, tick: int) -> list[Sense]:
     """The senses of a tick that ``faults.sense_drop`` leaves (the world never publishes the rest)."""
     return [m for m in senses if not sense_lost(sc.faults, sc.seed, int(m.robot[1:]), tick)]
+
+
+def tampered(b: Byzantine, g: Gossip) -> Gossip:
+    """A byzantine robot's gossip as it leaves: channel d0 and AP x shifted (SPEC-free test fault)."""
+    if b.d0_offset_db == 0.0 and b.ap_offset_m == 0.0:
+        return g
+    ap = {a: e.model_copy(update={"x": round(e.x + b.ap_offset_m, 4)}) for a, e in g.ap.items()}
+    channel = None if g.channel is None else {
+        a: c.model_copy(update={"d0": round(c.d0 + b.d0_offset_db, 3)}) for a, c in g.channel.items()}
+    return g.model_copy(update={"ap": ap, "channel": channel})
+
+
+def replayed(b: Byzantine, made: dict[int, Gossip], tick: int, seq: int) -> Gossip | None:
+    """``faults.byzantine.replay``: the gossip made ``REPLAY_LAG_TICKS`` before ``tick`` again,
+    under a fresh ``seq`` (what an attacker that recorded the robot's traffic would send)."""
+    old = made.get(tick - REPLAY_LAG_TICKS) if b.replay else None
+    return None if old is None else tampered(b, old).model_copy(update={"seq": seq})

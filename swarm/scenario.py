@@ -202,6 +202,18 @@ class Network(_Frozen):
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
 
 
+class Byzantine(_Frozen):
+    """A robot that lies with a valid certificate (compromised, or a broken radio), to test robust
+    fusion: its agent alters its gossip as it leaves. ``d0_offset_db`` is added to every channel
+    summary's ``d0``, ``ap_offset_m`` to every AP estimate's ``x`` (its own frame), and ``replay``
+    sends, after each gossip, the one it made ``REPLAY_LAG_TICKS`` earlier again with a fresh seq."""
+
+    robot: Annotated[str, Field(pattern=r"^r[0-9]{1,4}$")]
+    d0_offset_db: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+    ap_offset_m: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+    replay: bool = False
+
+
 class Faults(_Frozen):
     """Link faults injected by the sending side, drawn from the run's seed (reproducible; see
     :mod:`sim_world.faults`): this kernel has no netem, and a reproducible fault is testable."""
@@ -209,6 +221,7 @@ class Faults(_Frozen):
     gossip_drop: Probability = 0.0  # a gossip message is not sent
     gossip_delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0  # gossip held back this many ticks
     sense_drop: Probability = 0.0  # a robot's sense sample is lost
+    byzantine: Byzantine | None = None  # one robot whose gossip lies
 
 
 class Restart(_Frozen):
@@ -299,6 +312,9 @@ class Scenario(_Frozen):
         if self.security.tls and self.network.mode != "client":
             raise ValueError("security.tls: expected network.mode client (a zenoh ACL applies only on the "
                              f"router that enforces it), got {self.network.mode}")
+        byz = self.faults.byzantine
+        if byz is not None and byz.robot not in self.robots.ids:
+            raise ValueError(f"faults.byzantine.robot: expected one of {self.robots.ids}, got {byz.robot!r}")
         ids = [ap.id for ap in self.access_points]
         if len(set(ids)) != len(ids):
             raise ValueError(f"access_points: expected unique ids, got {ids}")

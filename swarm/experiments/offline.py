@@ -34,6 +34,7 @@ class OfflineRun:
     commands: list[Cmd]
     gossip_bytes: list[int]
     rejected_cmds: int
+    suspects: dict[str, list[str]]  # observer -> the peers it named (robust fusion)
 
 
 def _wire(msg: Sense | Gossip | Estimate | Cmd | Truth | MapSummary) -> bytes:
@@ -80,9 +81,8 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
                 m = cores[sense.robot].map_message(tick)
                 if m is not None:
                     maps.append(_wire(m))
-                out = cores[sense.robot].outgoing(tick)  # what the agent publishes (faults applied)
-                if out is not None:
-                    gossips.append(_wire(out))
+                # what the agent publishes (faults applied)
+                gossips += [_wire(g) for g in cores[sense.robot].outgoing(tick)]
             gossip_bytes += [len(g) for g in gossips]
             for raw in maps:
                 mm = decode(raw, MapSummary)
@@ -115,7 +115,8 @@ def _simulate(sc: Scenario, out: Path | None, clock: ClockFactory | None,
             core.close()
         if files:
             files.close()
-    return OfflineRun(truths, estimates, commands, gossip_bytes, book.rejected)
+    return OfflineRun(truths, estimates, commands, gossip_bytes, book.rejected,
+                      {rid: sorted(c.trust.suspects) for rid, c in cores.items()})
 
 
 def run_folder(sc: Scenario, out: Path) -> dict[str, object]:
@@ -123,14 +124,15 @@ def run_folder(sc: Scenario, out: Path) -> dict[str, object]:
     ``summary.json`` (the accuracy keys of :func:`swarm.evaluation.evaluate`)."""
     import json
 
-    from swarm.evaluation import evaluate
+    from swarm.evaluation import evaluate, suspect_peers
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.yaml").write_text(sc.to_yaml())
     t0 = time.perf_counter()
     run = simulate(sc, out)
     summary = evaluate(out, sc) | {"wall_s": time.perf_counter() - t0,
-                                   "gossip_bytes_mean": sum(run.gossip_bytes) / max(1, len(run.gossip_bytes))}
+                                   "gossip_bytes_mean": sum(run.gossip_bytes) / max(1, len(run.gossip_bytes)),
+                                   "suspect_peers": suspect_peers(run.suspects)}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 

@@ -1,0 +1,79 @@
+"""Judging a peer's gossip against the robot's own data and the other peers (robust fusion).
+
+Pure and vectorized. Two checks, each built so that honest robots pass them by a wide margin:
+
+* **channel summaries** (:func:`screen_channels`): a peer's ``(d0, eta)`` evidence must agree with
+  what every other source (this robot's own evidence and the other peers', fused as the prior is,
+  :func:`agents.estimation.channel.fused_prior`) says, within their covariances plus
+  :data:`CHANNEL_FLOOR` (radios differ by a d0 offset, :data:`agents.estimation.channel.OFFSET_STD`,
+  and a fit's covariance ignores model discrepancy). The worst outlier is removed and the rest
+  judged again, so one liar cannot drag the consensus onto an honest peer.
+* **AP claim against the peer's own map** (:func:`map_misfit`): a peer's map summary (mean RSSI
+  per cell, its frame) must be explained by its own AP estimate through the log-distance law about
+  as well as every robot's map is by its own estimate; a robot that claims an AP metres from where
+  its own readings put it stands out against the median robot (:func:`misfit_outliers`), real
+  buildings' misfits included, since every robot suffers them alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.estimation.ap_posterior import Array, Gaussian2
+from agents.estimation.channel import fused_prior
+
+CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom
+# covariance added to every channel comparison: (3 dB)^2 on d0 (two radios' offsets, 2 dB each,
+# plus slack), (0.3)^2 on eta (the base prior's std: a fit's eta is the least certain part)
+CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
+MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
+MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
+MISFIT_RATIO = 2.0  # a peer's misfit above twice the median robot's ...
+MISFIT_MARGIN_DB = 3.0  # ... and more than this above it is an outlier
+
+
+def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
+    d = one.mean - rest.mean
+    return float(d @ np.linalg.solve(one.cov + rest.cov + CHANNEL_FLOOR, d))
+
+
+def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2]) -> tuple[list[str], dict[str, float]]:
+    """The peers whose summaries agree with the rest, and the rejected ones with their squared
+    Mahalanobis distance (chi-square, 2 dof) to the consensus of the others."""
+    kept, rejected = dict(peers), {}
+    while len(kept) + (own is not None) >= 2:
+        worst, worst_d2 = None, CHI2_2_999
+        for rid, g in kept.items():
+            others = [h for r, h in kept.items() if r != rid] + ([own] if own is not None else [])
+            d2 = _disagreement(g, fused_prior(others))
+            if d2 > worst_d2:
+                worst, worst_d2 = rid, d2
+        if worst is None:
+            break
+        rejected[worst] = worst_d2
+        del kept[worst]
+    return sorted(kept), rejected
+
+
+def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
+    """Weighted std (dB) of a map's cell means about the log-distance law from ``ap`` with path
+    loss exponent ``eta`` (its level fitted: d0 and the radio's offset do not matter); None when
+    the map holds too few readings of the AP. ``P`` (K, 2) cells, ``m`` (K,) mean RSSI (NaN: not
+    heard), ``n`` (K,) readings."""
+    ok = np.isfinite(m) & (n > 0)
+    if n[ok].sum() < MIN_MAP_READINGS:
+        return None
+    d = np.maximum(np.linalg.norm(P[ok] - ap, axis=1), MIN_DISTANCE_M)
+    r = m[ok] + 10.0 * eta * np.log10(d)  # = d0 + residual
+    w = n[ok] / n[ok].sum()
+    level = float(w @ r)
+    return float(np.sqrt(w @ (r - level) ** 2))
+
+
+def misfit_outliers(misfits: dict[str, float]) -> dict[str, float]:
+    """The robots whose misfit stands out against the median robot's (at least 3 judged)."""
+    if len(misfits) < 3:
+        return {}
+    med = float(np.median(list(misfits.values())))
+    limit = max(MISFIT_RATIO * med, med + MISFIT_MARGIN_DB)
+    return {r: v for r, v in misfits.items() if v > limit}
