@@ -1,9 +1,9 @@
 # Robust fusion (faults.byzantine, README "Robots that lie"): 5 robots in the paper's 4 m x 3 m
-# arena for a minute at 10 Hz, random starts; the lie is added with --set, e.g.
+# arena for 30 s at 10 Hz, random starts; the lie is added with --set, e.g.
 #   --set faults.byzantine.robot=r4 --set faults.byzantine.d0_offset_db=20
 name: byzantine
 seed: 7
-ticks: 600
+ticks: 300
 dt: 0.1
 clock: lockstep
 speed: 1.0

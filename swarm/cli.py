@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a restarted logger: add to the CSV files already in --out (a fresh recording part)")
     b = sub.add_parser("bench", help="benchmarks and paper reproduction")
     b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "load",
-                                          "real", "ros2", "all"])
+                                          "real", "ros2", "byzantine", "all"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--trials", type=int)
     b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")

@@ -55,8 +55,9 @@ def rmse(errs: list[float]) -> float:
     return float(math.sqrt(sum(e * e for e in errs) / len(errs))) if errs else float("nan")
 
 
-def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
-    """Accuracy metrics from ``truth.csv``, ``estimates.csv``, ``ap_estimates.csv``, ``timing.csv``."""
+def evaluate(run: Path, sc: Scenario, exclude: frozenset[str] = frozenset()) -> dict[str, Any]:
+    """Accuracy metrics from ``truth.csv``, ``estimates.csv``, ``ap_estimates.csv``, ``timing.csv``;
+    ``exclude``: robots whose estimates, and estimates of whom, are left out (e.g. a liar's)."""
     truth: dict[tuple[int, str], tuple[float, float, float]] = {}
     for r in _read(run / "truth.csv"):
         truth[(int(r["tick"]), r["robot"])] = (float(r["x"]), float(r["y"]), float(r["theta"]))
@@ -80,7 +81,7 @@ def evaluate(run: Path, sc: Scenario) -> dict[str, Any]:
     for t in range(warm, ticks_done):
         for i in robots:
             for j in robots:
-                if i == j or i not in start or (t, j) not in truth:
+                if i == j or i not in start or (t, j) not in truth or i in exclude or j in exclude:
                     continue
                 triples += 1
                 r = est.get((t, i, j))

@@ -412,7 +412,9 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
             if last:
                 node[part] = value
             else:
-                node = node.setdefault(part, {})
+                if node.get(part) is None:  # a section left out or null (e.g. faults.byzantine)
+                    node[part] = {}
+                node = node[part]
         else:
             raise ScenarioError(
                 f"--set {key}: expected a mapping at {'.'.join(parts[:i])}, got {node!r}"

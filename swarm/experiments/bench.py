@@ -102,7 +102,8 @@ def format_core(res: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5, "load": 1, "ros2": 3}
+DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5, "load": 1, "ros2": 3,
+                  "byzantine": 10}
 
 
 def _header(exp: str, seeds: list[int], extra: str = "") -> str:
@@ -182,6 +183,12 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
         bench_ros2.report(bench_ros2.run(folder, seeds), folder, _header(exp, seeds, (
             " Each trial is one lockstep `swarm run` of scenarios/scale_6x5_10robots.yaml (10 robots, 300 "
             "ticks) with ros2.enabled off, then on; per-agent numbers from the agents' stats files.")))
+    elif exp == "byzantine":
+        from swarm.experiments import bench_byzantine
+
+        bench_byzantine.report(bench_byzantine.run(folder, seeds), folder, _header(exp, seeds, (
+            " Each trial is one in-process lockstep run of scenarios/byzantine.yaml (5 robots, 300 ticks at "
+            "10 Hz), clean and with r4 lying (faults.byzantine).")))
     elif exp == "rendezvous":
         rep.report_rendezvous(bench_runs.rendezvous(folder, seeds), folder,
                               _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/rendezvous.yaml` "

@@ -1,0 +1,83 @@
+"""``swarm bench byzantine``: one of 5 robots lies with a valid certificate (robust fusion).
+
+``scenarios/byzantine.yaml`` (5 robots, 4 m x 3 m, 30 s at 10 Hz), each seed run clean and with
+robot r4 lying (``faults.byzantine``): a channel d0 20 dB off, an AP estimate 3 m off, replayed old
+gossip with a fresh seq. Per run: the relative RMSE of the honest pairs (observer and target both
+honest: what a lie must not move), its ratio to the clean run of the same seed, and the robots
+named in ``suspect_peers``. Each run is one in-process lockstep run in a child process, two at a
+time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from swarm.evaluation import evaluate
+from swarm.experiments import bench_report as rep
+from swarm.experiments.bench_runs import SCENARIOS, _child
+from swarm.scenario import load_scenario
+
+LIAR = "r4"
+LIES = {
+    "clean": [],
+    "d0 +20 dB": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.d0_offset_db=20.0"],
+    "AP +3 m": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.ap_offset_m=3.0"],
+    "replay": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.replay=true"],
+}
+TARGET_RATIO = 1.1
+
+
+def _record(run: Path) -> dict[str, object]:
+    s = json.loads((run / "summary.json").read_text())
+    honest = evaluate(run, load_scenario(run / "scenario.yaml"), exclude=frozenset({LIAR}))
+    return {"honest_rmse_m": honest["rel_rmse_m"], "honest_cov95": honest["rel_coverage95"],
+            "suspect_peers": s["suspect_peers"], "rel_rmse_m": s["rel_rmse_m"], "rel_cov95": s["rel_coverage95"]}
+
+
+def run(out: Path, seeds: list[int], jobs: int = 2) -> dict[str, list[dict[str, object]]]:
+    tasks = [(lie, seed) for seed in seeds for lie in LIES]
+    t0 = time.monotonic()
+
+    def one(task: tuple[str, int]) -> dict[str, object]:
+        lie, seed = task
+        folder = out / "runs" / f"{lie.replace(' ', '_').replace('+', '')}-s{seed}"
+        if not (folder / "bench.ok").exists():
+            _child(["swarm.experiments.offline", str(SCENARIOS / "byzantine.yaml"), str(folder), f"seed={seed}",
+                    *LIES[lie]])
+            (folder / "bench.ok").write_text("exit 0\n")
+        print(f"  {lie:<10} seed {seed} done at {time.monotonic() - t0:7.1f} s", flush=True)
+        return _record(folder) | {"seed": seed}
+
+    with ThreadPoolExecutor(jobs) as ex:
+        recs = list(ex.map(one, tasks))
+    res: dict[str, list[dict[str, object]]] = {lie: [] for lie in LIES}
+    for (lie, _), rec in zip(tasks, recs, strict=True):
+        res[lie].append(rec)
+    return res
+
+
+def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> None:
+    clean = {r["seed"]: r for r in res["clean"]}
+    rows = []
+    for lie, recs in res.items():
+        ratios = [float(r["honest_rmse_m"]) / float(clean[r["seed"]]["honest_rmse_m"]) for r in recs]
+        pooled = math.sqrt(sum(float(r["honest_rmse_m"]) ** 2 for r in recs) / len(recs))
+        pooled_clean = math.sqrt(sum(float(r["honest_rmse_m"]) ** 2 for r in res["clean"]) / len(recs))
+        named = sum(r["suspect_peers"] == ([] if lie == "clean" else [LIAR]) for r in recs)
+        others = sum(any(p != LIAR for p in r["suspect_peers"]) for r in recs)  # type: ignore[attr-defined]
+        rows.append([lie, f"{pooled:.3f}", f"{pooled / pooled_clean:.3f}", f"{max(ratios):.3f}",
+                     f"{sum(x <= TARGET_RATIO for x in ratios)}/{len(ratios)}",
+                     f"{named}/{len(recs)}", str(others)])
+    text = header + "\n\n" + rep.table(
+        ["run", "honest-pair RMSE m (10 seeds pooled)", "/ clean", "worst seed / clean",
+         f"seeds <= {TARGET_RATIO}x clean", "suspect_peers exactly " + ("[] / [r4]"), "runs naming an honest robot"],
+        rows)
+    per = [[str(r["seed"]), *(f"{float(x['honest_rmse_m']):.3f} {','.join(x['suspect_peers']) or '-'}"  # type: ignore[arg-type]
+                              for x in (next(y for y in res[lie] if y["seed"] == r["seed"]) for lie in res))]
+           for r in res["clean"]]
+    text += "\n\nPer seed, honest-pair RMSE m and the robots named:\n\n" + rep.table(["seed", *res], per)
+    rep.write(out, "byzantine", text, res)
