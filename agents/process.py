@@ -21,6 +21,7 @@ from threadpoolctl import threadpool_limits
 
 from agents.checkpoint import Journal, load
 from agents.core import AgentCore
+from swarm.certs import revoked_robots
 from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
@@ -222,7 +223,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     if opts.checkpoint is not None:
         core.journal = Journal(opts.checkpoint)
     inbox = Inbox(keys)
-    expected = set(sc.robots.ids) - {robot}
+    expected = set(sc.robots.ids) - {robot} - revoked_robots(ep.tls)  # the router refuses revoked ones
     viz = None
     if opts.rrd:
         from agents.viz import AgentViz  # rerun only where it is used

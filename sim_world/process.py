@@ -23,6 +23,7 @@ from sim_world.core import WorldState
 from sim_world.journal import StateJournal, load_states
 from sim_world.wire import CommandBook
 from sim_world.world import World
+from swarm.certs import revoked_robots
 from swarm.history import TRUTH, History, sense_history, truth_history
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
@@ -114,7 +115,9 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         logger = LoggerWait(alive, opts.wait_logger, opts.logger_return_s)
         # wait for every agent (and the logger when asked) before tick 0
         t0 = time.monotonic()
-        want = set(p.robot_ids)
+        want = set(p.robot_ids) - revoked_robots(ep.tls)  # a revoked robot's agent is refused by the router
+        if want != set(p.robot_ids):
+            log.warning("not waiting for revoked agents %s", sorted(set(p.robot_ids) - want))
         while not stop.is_set():
             missing = want - alive.alive("agent")
             if not missing and (not opts.wait_logger or alive.alive("logger")):

@@ -79,9 +79,11 @@ def _ros2_rules(name: str, domain: int, namespace: str, robot: str) -> list[dict
             _rule(f"{name}-ros2-token", ["liveliness_token"], ["ingress"], tokens)]
 
 
-def access_control(keys: KeySpace, robots: list[str], ros2: tuple[int, str] | None = None) -> dict[str, Any]:
+def access_control(keys: KeySpace, robots: list[str], ros2: tuple[int, str] | None = None,
+                   revoked: frozenset[str] = frozenset()) -> dict[str, Any]:
     """The ``access_control`` section of the router's zenoh config; ``ros2``: ``(domain,
-    namespace)`` when the agents publish ROS 2 topics too."""
+    namespace)`` when the agents publish ROS 2 topics too; ``revoked``: common names that get no
+    subject at all (``swarm certs revoke``), so default deny refuses them everything."""
     ns = keys.ns
     nodes: dict[str, tuple[list[str], list[str], str]] = {
         common_name("world", NODE_IDS["world"]): ([f"{ns}/world/**"], [keys.all_cmds],
@@ -111,6 +113,8 @@ def access_control(keys: KeySpace, robots: list[str], ros2: tuple[int, str] | No
                                               (keys.all_estimate_history,))
     rules, subjects, policies = [], [], []
     for name, (puts, hears, token) in nodes.items():
+        if name in revoked:
+            continue
         asks, answers, wildcards = queries.get(name, ([], [], ()))
         mine = _node(name, puts, hears, token, keys) + _queries(name, asks, answers, keys, wildcards)
         if ros2 is not None and name.startswith("agent-"):

@@ -133,6 +133,67 @@ def issue(folder: Path, role: str, ident: str, hosts: tuple[str, ...] = (), forc
     return files
 
 
+REVOKED_FILE = "revoked.json"  # the common names (and serials) refused, read by routers at start
+CRL_FILE = "ca.crl"  # the same serials as a CRL signed by the CA, for standard TLS tooling
+CRL_DAYS = 30
+
+
+def revoke(folder: Path, role: str, ident: str) -> list[dict[str, str]]:
+    """Revoke node ``<role>-<ident>``'s certificate: add it to ``revoked.json`` and re-sign
+    ``ca.crl``; returns every revocation so far. A router started (or restarted) with this folder
+    refuses the name: zenoh's ACL matches common names, so revoking refuses the node's id, not
+    one certificate (re-admit it by issuing another id)."""
+    import json
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+
+    files = node_files(folder, role, ident)
+    if not files.cert.exists() or not (folder / "ca.key").exists():
+        raise InputError(f"ROLE ID: expected a certificate {str(files.cert)!r} issued by {str(folder)!r}'s CA, "
+                         "got no such file")
+    cert = x509.load_pem_x509_certificate(files.cert.read_bytes())
+    path = folder / REVOKED_FILE
+    entries: list[dict[str, str]] = json.loads(path.read_text()) if path.exists() else []
+    now = dt.datetime.now(dt.UTC)
+    if not any(e["serial"] == f"{cert.serial_number:x}" for e in entries):
+        entries.append({"common_name": common_name(role, ident), "serial": f"{cert.serial_number:x}",
+                        "revoked_at": now.isoformat(timespec="seconds")})
+    ca_key = serialization.load_pem_private_key((folder / "ca.key").read_bytes(), password=None)
+    ca = x509.load_pem_x509_certificate((folder / "ca.crt").read_bytes())
+    crl = (x509.CertificateRevocationListBuilder().issuer_name(ca.subject).last_update(now)
+           .next_update(now + dt.timedelta(days=CRL_DAYS)))
+    for e in entries:
+        crl = crl.add_revoked_certificate(x509.RevokedCertificateBuilder().serial_number(int(e["serial"], 16))
+                                          .revocation_date(dt.datetime.fromisoformat(e["revoked_at"])).build())
+    signed = crl.sign(ca_key, hashes.SHA256())  # type: ignore[arg-type]
+    (folder / CRL_FILE).write_bytes(signed.public_bytes(serialization.Encoding.PEM))
+    path.write_text(json.dumps(entries, indent=1) + "\n")
+    return entries
+
+
+def revoked_names(folder: Path) -> set[str]:
+    """The common names revoked in a certificate folder (none without ``revoked.json``)."""
+    import json
+
+    path = folder / REVOKED_FILE
+    if not path.exists():
+        return set()
+    try:
+        return {str(e["common_name"]) for e in json.loads(path.read_text())}
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: expected the list `swarm certs revoke` writes, "
+                         f"got unreadable JSON ({exc})") from None
+
+
+def revoked_robots(files: NodeFiles | None) -> set[str]:
+    """The robots whose agent certificates are revoked, from a node's own certificate folder (a
+    secure run's world and agents stop waiting for them: the router refuses them)."""
+    if files is None:
+        return set()
+    return {n.removeprefix("agent-") for n in revoked_names(files.ca.parent) if n.startswith("agent-")}
+
+
 def issue_run(folder: Path, robots: list[str], name: str) -> None:
     """Everything a local secure run needs: a CA and every node's certificate."""
     init_ca(folder, name, force=True)

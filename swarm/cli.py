@@ -117,6 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     cis.add_argument("id")
     cis.add_argument("--host", action="append", default=[], help="a host name or IP the node is reached at")
     cis.add_argument("--force", action="store_true", help="overwrite existing files")
+    cr = cs.add_parser("revoke", help="refuse node ROLE-ID from now on (routers read it when they start)")
+    cr.add_argument("dir", type=Path)
+    cr.add_argument("role")
+    cr.add_argument("id")
     ev = sub.add_parser("evaluate", help="write summary.json for a run folder and print the table")
     ev.add_argument("run_dir", type=Path)
     ev.add_argument("--json", action="store_true", help="print summary.json instead of the table")
@@ -195,6 +199,10 @@ def dispatch(args: argparse.Namespace) -> int:
         if args.certs_command == "init":
             files = certs.init_ca(args.dir, force=args.force)
             print(f"CA: {files.cert} (key {files.key}, mode 0600)")
+        elif args.certs_command == "revoke":
+            entries = certs.revoke(args.dir, args.role, args.id)
+            print(f"revoked {certs.common_name(args.role, args.id)}: {len(entries)} revoked in "
+                  f"{args.dir / certs.REVOKED_FILE} and {args.dir / certs.CRL_FILE}; restart the router(s) to apply")
         else:
             files = certs.issue(args.dir, args.role, args.id, tuple(args.host), force=args.force)
             print(f"{certs.common_name(args.role, args.id)}: {files.cert} (key {files.key}, mode 0600)")

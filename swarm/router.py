@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 from swarm.acl import access_control
+from swarm.certs import revoked_names
 from swarm.keys import KeySpace
 from swarm.proc import install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
@@ -19,7 +20,12 @@ def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     keys = KeySpace(sc.ns_name)
     # a secure run: this router is where access control is enforced (swarm.acl)
     ros2 = (sc.ros2.domain_id, sc.ros2_namespace) if sc.ros2.enabled else None
-    extra = {"access_control": access_control(keys, sc.robots.ids, ros2)} if ep.tls is not None else {}
+    extra = {}
+    if ep.tls is not None:
+        revoked = frozenset(revoked_names(ep.tls.ca.parent))
+        if revoked:
+            log.warning("refusing revoked certificates: %s", ", ".join(sorted(revoked)))
+        extra = {"access_control": access_control(keys, sc.robots.ids, ros2, revoked)}
     with open_session(Endpoints("router", ep.listen, ep.connect, ep.multicast, ep.config_file,
                                 extra=extra, tls=ep.tls)) as s:
         token = s.liveliness().declare_token(keys.alive("router", "z0"))

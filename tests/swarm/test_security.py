@@ -8,13 +8,14 @@ import stat
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
 
-from swarm.certs import common_name, issue, issue_run, node_files
+from swarm.certs import common_name, issue, issue_run, node_files, revoke
 from swarm.history import TRUTH, estimate_history, sense_history, truth_history
 from swarm.keys import KeySpace
 from swarm.status import collect, serve
@@ -270,3 +271,111 @@ def test_only_the_monitor_reads_the_status_of_the_run(secure_router: tuple[str, 
         finally:
             r1_token.undeclare()
             q.undeclare()
+
+
+def test_revoke_writes_the_deny_list_and_a_crl_signed_by_the_ca(tmp_path: Path) -> None:
+    from cryptography import x509
+
+    from swarm.certs import revoked_names, revoked_robots
+
+    issue_run(tmp_path, ["r0", "r1"], "test")
+    assert _cli("certs", "revoke", str(tmp_path), "agent", "r1").returncode == 0
+    assert _cli("certs", "revoke", str(tmp_path), "agent", "r1").returncode == 0  # twice: listed once
+    assert revoked_names(tmp_path) == {"agent-r1"}
+    assert revoked_robots(node_files(tmp_path, "world", "w0")) == {"r1"}
+    crl = x509.load_pem_x509_crl((tmp_path / "ca.crl").read_bytes())
+    ca = x509.load_pem_x509_certificate((tmp_path / "ca.crt").read_bytes())
+    assert crl.is_signature_valid(ca.public_key())  # type: ignore[arg-type]
+    serial = x509.load_pem_x509_certificate((tmp_path / "agent-r1.crt").read_bytes()).serial_number
+    assert crl.get_revoked_certificate_by_serial_number(serial) is not None and len(list(crl)) == 1
+    bad = _cli("certs", "revoke", str(tmp_path), "agent", "r7")
+    assert bad.returncode == 2 and "agent-r7.crt" in bad.stderr
+
+
+@pytest.fixture
+def router_revoking_r1(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+    folder = tmp_path / "certs"
+    issue_run(folder, ["r0", "r1", "r2"], "test")
+    revoke(folder, "agent", "r1")
+    entry = free_tcp_locator()
+    log = (tmp_path / "router.log").open("w")
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", str(PAPER), "--set", "security.tls=true",
+                             "--certs", str(folder), "--listen", entry], stdout=log, stderr=subprocess.STDOUT)
+    wait_listening(entry, proc)
+    try:
+        yield entry, folder
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+        log.close()
+    assert "refusing revoked certificates: agent-r1" in (tmp_path / "router.log").read_text()
+
+
+def test_a_revoked_agent_can_neither_publish_nor_declare_its_token_nor_hear(router_revoking_r1) -> None:
+    entry, folder = router_revoking_r1
+    with _as(entry, folder, "agent", "r1") as r1, _as(entry, folder, "agent", "r0") as r0, \
+            _as(entry, folder, "agent", "r2") as r2, _as(entry, folder, "logger", "l0") as logger:
+        tokens: list[str] = []
+        lv = logger.liveliness().declare_subscriber(KEYS.alive_all(), lambda s: tokens.append(str(s.key_expr)),
+                                                    history=True)
+        at_r1 = Heard(r1, KEYS.all_gossip, b"never")
+        gossip = Heard(r0, KEYS.all_gossip, b"done")
+        tok1 = r1.liveliness().declare_token(KEYS.alive("agent", "r1"))
+        tok2 = r2.liveliness().declare_token(KEYS.alive("agent", "r2"))
+        for _ in range(5):
+            r1.put(KEYS.gossip("r1"), b"from a stolen certificate")
+        # r2 (not revoked) gets through: every put r1 made before has reached the router too
+        _wait_until_heard(r2, KEYS.gossip("r2"), b"done", gossip)
+        assert {k for k, _ in gossip.got} == {KEYS.gossip("r2")}
+        assert {k for k, _ in at_r1.got} <= {KEYS.gossip("r1")}  # r1 hears nobody's gossip (only its own, locally)
+        for _ in range(int(WAIT_S / 0.2)):
+            if KEYS.alive("agent", "r2") in tokens:
+                break
+            time.sleep(0.2)
+        assert KEYS.alive("agent", "r2") in tokens and KEYS.alive("agent", "r1") not in tokens
+        tok1.undeclare()
+        tok2.undeclare()
+        lv.undeclare()
+
+
+def _secure_run_by_hand(out: Path, folder: Path, intruder: bool) -> None:
+    """A 3-robot secure run whose agent r2 is revoked: router, world, logger and agents r0, r1 by
+    hand, and (``intruder``) a process holding r2's revoked certificate, running r2's agent."""
+    from tests.procs import start, stop_all
+
+    entry = free_tcp_locator()
+    scen = [str(PAPER), "--set", "ticks=40", "--set", "metrics.warmup_ticks=5", "--set", "security.tls=true",
+            "--certs", str(folder)]
+    net = ["--mode", "client", "--connect", "tls/" + entry[4:], "--listen-none"]
+    router = start(["router", *scen, "--listen", "tls/" + entry[4:]], out / "router.log")
+    procs = [router]
+    try:
+        wait_listening(entry, router)
+        robots = ["r0", "r1", "r2"] if intruder else ["r0", "r1"]
+        procs += [start(["agent", *scen, "--robot", r, *net], out / f"agent-{r}.log") for r in robots]
+        logger = start(["logger", *scen, "--out", str(out), *net], out / "logger.log")
+        world = start(["world", *scen, *net, "--wait-logger"], out / "world.log")
+        procs += [logger, world]
+        assert world.wait(timeout=300) == 0, (out / "world.log").read_text()[-2000:]
+        assert logger.wait(timeout=120) == 0, (out / "logger.log").read_text()[-2000:]
+        for p in procs[1:3]:
+            assert p.wait(timeout=60) == 0
+    finally:
+        stop_all(procs)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(600)
+def test_a_revoked_agent_changes_no_other_agents_estimates(tmp_path: Path) -> None:
+    folder = tmp_path / "certs"
+    issue_run(folder, ["r0", "r1", "r2"], "test")
+    revoke(folder, "agent", "r2")
+    outs = {}
+    for name, intruder in (("without", False), ("with", True)):
+        outs[name] = tmp_path / name
+        outs[name].mkdir()
+        _secure_run_by_hand(outs[name], folder, intruder)
+    rows = (outs["with"] / "estimates.csv").read_text()
+    assert rows == (outs["without"] / "estimates.csv").read_text()
+    assert len(rows.splitlines()) > 40 and ",r2," not in rows  # nobody heard r2: no estimate of it
+    assert (outs["with"] / "ap_estimates.csv").read_text() == (outs["without"] / "ap_estimates.csv").read_text()
