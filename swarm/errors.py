@@ -41,6 +41,16 @@ class EstimationError(SwarmError):
     """The estimator was asked for something it cannot compute (e.g. a fit with no samples)."""
 
 
+class DiskError(SwarmError):
+    """A run folder or checkpoint that cannot be written (full, read-only, gone); exit 1. What was
+    written before the fault stays readable: the writer cuts its files back to their last whole
+    line (:mod:`swarm.runfiles`, :mod:`swarm.jsonl`)."""
+
+    def __init__(self, path: object, exc: OSError) -> None:
+        self.path = str(path)
+        super().__init__(f"{path}: expected to write it, got {exc.strerror or exc} (errno {exc.errno})")
+
+
 class ProcessFailure(SwarmError):
     """A child process of a run failed; ``name`` is the process, ``log_tail`` its last lines."""
 

@@ -7,20 +7,39 @@ Pure file IO, no zenoh.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import IO, Any
 
+from swarm.errors import DiskError
+
 
 class JsonLines:
-    """The writing side: one JSON object per line, each handed to the OS as it is written."""
+    """The writing side: one JSON object per line, each handed to the OS as it is written. A write
+    that fails (disk full, read-only) cuts the file back to its last whole line and raises
+    :class:`~swarm.errors.DiskError` naming it."""
 
     def __init__(self, path: str | Path) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._f: IO[str] = open(path, "a", buffering=1, encoding="utf-8")
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f: IO[bytes] = open(self.path, "ab", buffering=0)
+        except OSError as exc:
+            raise DiskError(self.path, exc) from None
+        self._good = self._f.seek(0, 2)
 
     def write(self, record: dict[str, Any]) -> None:
-        self._f.write(json.dumps(record, separators=(",", ":")) + "\n")
+        data = (json.dumps(record, separators=(",", ":")) + "\n").encode("utf-8")
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[self._f.write(view) or 0:]
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                self._f.truncate(self._good)
+            raise DiskError(self.path, exc) from None
+        self._good += len(data)
 
     def close(self) -> None:
         self._f.close()

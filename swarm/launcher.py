@@ -9,6 +9,7 @@ the world in peer mode) on the scenario's endpoint -> ``endpoint`` file -> agent
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
@@ -27,7 +28,7 @@ import zenoh
 
 from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
 from swarm.certs import NODE_IDS, issue_run, node_files
-from swarm.errors import InputError, MessageError, ProcessFailure
+from swarm.errors import DiskError, InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
 from swarm.frames import to_frame
 from swarm.keys import KeySpace
@@ -37,6 +38,7 @@ from swarm.scenario import Restart, Scenario
 from swarm.transport import Endpoints, as_tls, free_tcp_locator, open_session, resolve_port_zero
 
 STOP_GRACE_S = 5.0
+DISK_PROBE_BYTES = 256 * 1024  # what a restarted child would need at least, written and synced
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
 # about 60 MB and 0.1 ms of CPU a tick; the logger's part is always written)
 AGENT_MAPS_MAX_ROBOTS = 5
@@ -287,12 +289,34 @@ def _wait_logger(logger: Child, stopping: threading.Event, limit_s: float) -> Pr
     return None
 
 
-def _supervise(kids: list[Child], world: Child, policy: Restart) -> ProcessFailure | None:
+def disk_problem(out: Path) -> str | None:
+    """Why the run folder cannot take more data (full, read-only, gone), or None: a restarted
+    process would only fail again there."""
+    probe = out / "logs" / ".writable"
+    try:
+        with probe.open("wb") as f:
+            f.write(b"\0" * DISK_PROBE_BYTES)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        return f"run folder {out}: {exc.strerror or exc} (errno {exc.errno})"
+    finally:
+        with contextlib.suppress(OSError):
+            probe.unlink()
+    return None
+
+
+def _supervise(kids: list[Child], world: Child, policy: Restart, out: Path) -> ProcessFailure | None:
     """Restart a child that crashed (``policy``: agents and the logger while the world runs, the
     world unless it finished or a signal stopped it); otherwise a child that died before the world
-    ended, named with its log's tail (None: all well, or the world ended)."""
+    ended, named with its log's tail (None: all well, or the world ended). A child that failed on
+    a run folder that takes no more data is not restarted: the run fails, naming both."""
     for k in kids:
-        if k.proc is None or k.proc.poll() is None or k is world:
+        if k.proc is None or k.proc.poll() is None:
+            continue
+        if k.proc.returncode not in (0, WORLD_STOPPED) and (why := disk_problem(out)) is not None:
+            return ProcessFailure(k.name, f"exited with code {k.proc.returncode}; {why}", k.tail())
+        if k is world:
             continue
         if k.proc.returncode != 0 and _may_restart(k, world, policy):
             k.restart()
@@ -339,12 +363,15 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     t_start = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     out = out or Path("runs") / f"{sc.name}-{stamp}"
-    (out / "logs").mkdir(parents=True, exist_ok=True)
     scenario_file = out / "scenario.yaml"
-    scenario_file.write_text(sc.to_yaml())
     entry = resolve_port_zero(sc.network.listen)[0]
-    certs = run_certs(sc, out)
-    (out / "endpoint").write_text((as_tls(entry) if certs else entry) + "\n")
+    try:
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        scenario_file.write_text(sc.to_yaml())
+        certs = run_certs(sc, out)
+        (out / "endpoint").write_text((as_tls(entry) if certs else entry) + "\n")
+    except OSError as exc:  # nothing started yet
+        raise ProcessFailure("launcher", str(DiskError(out, exc))) from None
     # the id every process would derive by itself: parts from hand-started hosts join the same recording
     recording_id = sc.recording_id
     if viewer and viewer_url is None:
@@ -380,7 +407,7 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                 assert world.proc is not None
                 if math.isnan(startup_s) and want <= alive.alive("agent"):
                     startup_s = time.monotonic() - t_start
-                failure = _supervise(kids, world, sc.restart)
+                failure = _supervise(kids, world, sc.restart, out)
                 if failure or world.proc.poll() is not None:
                     break
                 for sub, handle in subs:
@@ -402,16 +429,19 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
         stop_all(kids)
         for s, h in old.items():
             signal.signal(s, h)
-    merge_recordings(out)
-    write_stats(str(out / "logs" / "launcher.stats.json"),
-                {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3),
-                 "restarts": sum(k.restarts for k in kids),
-                 "restarts_by_process": {k.name: k.restarts for k in kids if k.restarts},
-                 **process_usage()})
+    summary = None
     try:
+        merge_recordings(out)
+        write_stats(str(out / "logs" / "launcher.stats.json"),
+                    {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3),
+                     "restarts": sum(k.restarts for k in kids),
+                     "restarts_by_process": {k.name: k.restarts for k in kids if k.restarts},
+                     **process_usage()})
         summary = write_summary(out)
     except InputError:  # the logger never got going: nothing to evaluate, and the failure says why
-        summary = None
+        pass
+    except OSError as exc:  # the run folder takes no more: what is there stays as it is
+        failure = failure or ProcessFailure("launcher", str(DiskError(out, exc)))
     if failure is not None:
         print(f"error: {failure}", file=sys.stderr)
         if failure.log_tail:

@@ -6,12 +6,15 @@ Pure (no zenoh, no rerun): the logger process and the in-process simulation
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, ClassVar
 
+from swarm.errors import DiskError
 from swarm.messages import Estimate, Sense, Truth
 
 Row = list[object]
@@ -104,8 +107,14 @@ def _last_byte(path: Path) -> bytes:
         return f.read(1)
 
 
+FLUSH_BYTES = 1 << 20  # rows held in memory per file before they are written anyway
+
+
 class CsvSet:
-    """The run's CSV files, opened once, flushed on every tick boundary."""
+    """The run's CSV files, opened once, written on every tick boundary. Rows collect in memory
+    and go to each file in one write at :meth:`flush`; if a write fails (disk full, read-only,
+    gone) every file is cut back to its last flushed byte, so each holds whole rows only, and
+    :class:`~swarm.errors.DiskError` names the file."""
 
     HEADERS: ClassVar[dict[str, list[str]]] = {
         "truth.csv": ["tick", "robot", "x", "y", "theta"],
@@ -117,41 +126,83 @@ class CsvSet:
 
     def __init__(self, out: Path, append: bool = False) -> None:
         self.out = out
-        self._files: dict[str, IO[str]] = {}
+        self._files: dict[str, IO[bytes]] = {}
+        self._good: dict[str, int] = {}  # bytes known written whole, per file
+        self._buf: dict[str, io.StringIO] = {}
         self.writers = {}
+        self.failed: DiskError | None = None
         for name, header in self.HEADERS.items():
             path = out / name
-            had = append and path.exists() and path.stat().st_size > 0
-            if had and _last_byte(path) != b"\n":
-                with path.open("a", encoding="utf-8") as torn:
-                    torn.write("\n")  # a row cut short by a kill stays alone on its line
-            f = path.open("a" if had else "w", newline="", encoding="utf-8")
+            try:
+                had = append and path.exists() and path.stat().st_size > 0
+                if had and _last_byte(path) != b"\n":
+                    with path.open("ab") as torn:
+                        torn.write(b"\n")  # a row cut short by a kill stays alone on its line
+                f = path.open("ab" if had else "wb", buffering=0)
+            except OSError as exc:
+                raise DiskError(path, exc) from None
             self._files[name] = f
-            w = csv.writer(f)
+            self._good[name] = f.seek(0, io.SEEK_END)
+            self._buf[name] = io.StringIO(newline="")
+            self.writers[name] = csv.writer(self._buf[name])
             if not had:
-                w.writerow(header)
-            self.writers[name] = w
+                self.writers[name].writerow(header)
+        self.flush()
+
+    def _rows(self, name: str, rows: list[Row]) -> None:
+        self.writers[name].writerows(rows)
+        if self._buf[name].tell() > FLUSH_BYTES:  # a writer that never flushes keeps memory bounded
+            self.flush()
 
     def row(self, name: str, values: Row) -> None:
-        self.writers[name].writerow(values)
+        self._rows(name, [values])
 
     def truth(self, m: Truth) -> None:
-        self.writers["truth.csv"].writerows(truth_rows(m))
+        self._rows("truth.csv", truth_rows(m))
 
     def sense(self, m: Sense) -> None:
-        self.writers["sense.csv"].writerows(sense_rows(m))
+        self._rows("sense.csv", sense_rows(m))
 
     def estimate(self, m: Estimate) -> None:
         for name, rows in estimate_rows(m).items():
-            self.writers[name].writerows(rows)
+            self._rows(name, rows)
 
     def flush(self) -> None:
-        for f in self._files.values():
-            f.flush()
+        """Hand every collected row to the OS; on a failure cut every file back to whole rows."""
+        if self.failed is not None:
+            raise self.failed
+        for name, f in self._files.items():
+            data = self._buf[name].getvalue().encode("utf-8")
+            if not data:
+                continue
+            try:
+                view = memoryview(data)
+                while view:  # a raw write may take part of the buffer
+                    view = view[f.write(view) or 0:]
+            except OSError as exc:
+                self._cut_back()
+                self.failed = DiskError(self.out / name, exc)
+                raise self.failed from None
+            self._good[name] += len(data)
+            self._buf[name].seek(0)
+            self._buf[name].truncate()
+
+    def _cut_back(self) -> None:
+        for name, f in self._files.items():
+            with contextlib.suppress(OSError):  # truncating needs no free space
+                f.truncate(self._good[name])
 
     def close(self) -> None:
-        """Close the files and rewrite them in canonical order."""
-        for f in self._files.values():
-            f.close()
+        """Flush, close the files and rewrite them in canonical order (kept as they are when the
+        disk has no room for the rewrite: every row is whole either way)."""
+        try:
+            self.flush()
+        finally:
+            for f in self._files.values():
+                f.close()
         for name in self._files:
-            canonicalize(self.out / name)
+            try:
+                canonicalize(self.out / name)
+            except OSError as exc:
+                (self.out / name).with_suffix(".csv.tmp").unlink(missing_ok=True)
+                raise DiskError(self.out / name, exc) from None
