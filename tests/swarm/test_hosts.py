@@ -5,6 +5,7 @@ byte. Needs root and a kernel that allows namespaces, veth and bridges (skipped 
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
@@ -127,3 +128,76 @@ def test_hand_started_hosts_give_the_loopback_estimates(lan: Lan, tmp_path: Path
     simulate(load_scenario(PAPER, ["ticks=60", "metrics.warmup_ticks=5"]), ref)
     for name in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+RT_TICKS = 600  # 20 s at 30 Hz: the link is cut 4 s in, for 5 s
+CUT_AFTER_S, CUT_S, BACK_WITHIN_S = 4.0, 5.0, 2.0
+
+
+def _started_at(log: Path, timeout: float = 120.0) -> float:
+    """The wall time the world logged its start (it logs "all N agents alive; starting")."""
+    import datetime as dt
+    import time
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        for line in log.read_text(errors="replace").splitlines():
+            if "agents alive; starting" in line:
+                stamp = dt.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f")
+                return stamp.timestamp()
+        time.sleep(0.1)
+    raise AssertionError(f"{log}: expected the world to start within {timeout} s")
+
+
+def test_a_link_down_for_5_s_heals_in_real_time(lan: Lan, tmp_path: Path) -> None:
+    """Real time through a router on h0; agent r1's host (h2) loses its link for 5 s mid-run."""
+    import json
+    import time
+
+    out = tmp_path / "cut"
+    (out / "logs").mkdir(parents=True)
+    entry = f"tcp/{lan.addr[0]}:7447"
+    scen = [str(PAPER), "--set", f"ticks={RT_TICKS}", "--set", "metrics.warmup_ticks=5", "--set", "clock=realtime",
+            "--set", "network.mode=client"]
+    net = ["--mode", "client", "--connect", entry, "--listen-none"]
+    logs = out / "logs"
+    procs = [lan.start(0, "router", *scen, "--listen", entry, log=logs / "router.log")]
+    try:
+        procs += [lan.start(k + 1, "agent", *scen, "--robot", f"r{k}", *net, "--stats",
+                            str(logs / f"agent-r{k}.stats.json"), log=logs / f"agent-r{k}.log") for k in range(3)]
+        procs.append(lan.start(0, "logger", *scen, "--out", str(out), *net, log=logs / "logger.log"))
+        world = lan.start(0, "world", *scen, *net, "--wait-logger", "--stats", str(logs / "world.stats.json"),
+                          log=logs / "world.log")
+        procs.append(world)
+        t_start = _started_at(logs / "world.log")
+        time.sleep(max(0.0, t_start + CUT_AFTER_S - time.time()))
+        _ip("link", "set", f"{lan.hosts[2]}a", "down")  # h2's cable, at the bridge
+        time.sleep(CUT_S)
+        _ip("link", "set", f"{lan.hosts[2]}a", "up")
+        t_back = time.time()
+        assert world.wait(timeout=300) == 0, (logs / "world.log").read_text()[-2000:]
+        for p in procs[1:]:
+            assert p.wait(timeout=120) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=20)
+    from swarm.scenario import load_scenario
+
+    (out / "scenario.yaml").write_text(load_scenario(PAPER, [s for s in scen[1:] if s != "--set"]).to_yaml())
+    res = subprocess.run([sys.executable, "-m", "swarm.cli", "evaluate", str(out), "--json"], capture_output=True,
+                         text=True, check=True)
+    summary = json.loads(res.stdout)
+    assert summary["samples_lost"] == 0
+    with (out / "truth.csv").open() as f:
+        ticks = {int(r["tick"]) for r in csv.DictReader(f)}
+    assert ticks == set(range(RT_TICKS))
+    with (out / "estimates.csv").open() as f:
+        r1 = sorted({int(r["tick"]) for r in csv.DictReader(f) if r["observer"] == "r1"})
+    dt = 0.033
+    back_tick = (t_back - t_start) / dt
+    after = [t for t in r1 if t >= back_tick - 0.5 / dt]  # the first estimate since the link came back
+    assert after and after[0] <= back_tick + BACK_WITHIN_S / dt, (back_tick, after[:5])
+    gap = [t for t in r1 if t_start + t * dt > t_back - CUT_S + 0.5 and t_start + t * dt < t_back - 0.5]
+    assert len(gap) < len(r1)  # it did stop while cut (the cut was real)
