@@ -43,6 +43,11 @@ def test_defaults_are_the_papers() -> None:
          "agent.gp.hyperprior.signal_std.log_std", "required"),
         ("name: x\n", ["nonsense"], "--set", "KEY=VALUE"),
         ("name: Bad Name\n", [], "name", "Bad Name"),
+        ("name: x\n", ["faults.byzantine.robot=r9"], "faults.byzantine.robot", "r9"),
+        ("name: x\n", ["faults.byzantine.robot=bob"], "faults.byzantine.robot", "bob"),
+        ("name: x\n", ["faults.byzantine={robot: r1, d0_offset_db: .nan}"], "faults.byzantine.d0_offset_db", "nan"),
+        ("name: x\n", ["ros2.domain_id=300"], "ros2.domain_id", "300"),
+        ("name: x\n", ["ros2.namespace=9bad"], "ros2.namespace", "9bad"),
     ],
 )
 def test_invalid_scenario_names_field(text, overrides, field, fragment) -> None:

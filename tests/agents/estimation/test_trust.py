@@ -1,0 +1,58 @@
+"""Robust fusion's checks (agents/estimation/trust.py): liars stand out, honest sources do not."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.estimation.ap_posterior import Gaussian2
+from agents.estimation.trust import CHI2_2_999, map_misfit, misfit_outliers, screen_channels
+
+
+def _summary(d0: float, eta: float, sd0: float = 1.0, seta: float = 0.1) -> Gaussian2:
+    return Gaussian2(np.array([d0, eta]), np.diag([sd0**2, seta**2]))
+
+
+def test_a_channel_summary_20_db_off_is_rejected_and_the_honest_ones_kept() -> None:
+    rng = np.random.default_rng(3)
+    honest = {f"r{k}": _summary(-20.0 + rng.normal(0, 2.0), 3.0 + rng.normal(0, 0.1)) for k in range(3)}
+    kept, rejected = screen_channels(_summary(-20.5, 3.05), honest | {"r4": _summary(0.0, 3.0)})
+    assert kept == ["r0", "r1", "r2"] and list(rejected) == ["r4"] and rejected["r4"] > CHI2_2_999
+
+
+def test_honest_summaries_with_radio_offsets_all_pass() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(200):  # radios differ by a 2 dB d0 offset each: never a reason to refuse
+        peers = {f"r{k}": _summary(-20.0 + rng.normal(0, 2.0), 3.0 + rng.normal(0, 0.1), 0.5, 0.05) for k in range(4)}
+        kept, rejected = screen_channels(_summary(-20.0 + rng.normal(0, 2.0), 3.0, 0.5, 0.05), peers)
+        assert rejected == {} and len(kept) == 4
+
+
+def test_one_liar_cannot_drag_the_consensus_onto_an_honest_peer() -> None:
+    peers = {"r1": _summary(-20.0, 3.0), "r2": _summary(-21.0, 3.0), "r3": _summary(15.0, 3.0, 0.1, 0.01)}
+    kept, rejected = screen_channels(None, peers)  # no own evidence yet: the peers judge each other
+    assert kept == ["r1", "r2"] and list(rejected) == ["r3"]
+
+
+def _map(ap: np.ndarray, rng: np.random.Generator, n: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    P = rng.uniform(-2.0, 2.0, (n, 2))
+    d = np.maximum(np.linalg.norm(P - ap, axis=1), 0.1)
+    return P, -20.0 - 30.0 * np.log10(d) + rng.normal(0, 2.0, n), np.full(n, 3.0)
+
+
+def test_an_ap_claim_3_m_from_the_peers_own_map_stands_out() -> None:
+    rng = np.random.default_rng(7)
+    ap = np.array([0.0, 0.0])
+    misfits = {}
+    for k in range(5):
+        P, m, n = _map(ap, rng)
+        claim = ap + (np.array([3.0, 0.0]) if k == 4 else rng.normal(0, 0.2, 2))
+        misfits[f"r{k}"] = map_misfit(P, m, n, claim, 3.0)
+    assert all(v is not None for v in misfits.values())
+    assert list(misfit_outliers(misfits)) == ["r4"]  # type: ignore[arg-type]
+
+
+def test_maps_too_thin_or_too_few_robots_are_not_judged() -> None:
+    rng = np.random.default_rng(1)
+    P, m, n = _map(np.zeros(2), rng, n=4)
+    assert map_misfit(P, m, n, np.zeros(2), 3.0) is None  # 12 readings < MIN_MAP_READINGS
+    assert misfit_outliers({"r0": 2.0, "r1": 20.0}) == {}  # two robots: no majority to judge by

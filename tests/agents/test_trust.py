@@ -1,0 +1,61 @@
+"""The agent core's side of robust fusion: a replay is refused and named, a byzantine robot's
+gossip is altered as it leaves (faults.byzantine), honest gossip names nobody."""
+
+from __future__ import annotations
+
+from agents.core import AgentCore
+from swarm.faults import REPLAY_LAG_TICKS
+from swarm.messages import ApEstimate, ChannelSummary, Gossip, Pose, Sense
+from swarm.scenario import load_scenario
+from tests.conftest import SCENARIOS
+
+
+def _gossip(robot: str, seq: int, tick: int) -> Gossip:
+    return Gossip(v=1, robot=robot, seq=seq, tick=tick, ap={"ap0": ApEstimate(x=1.0, y=2.0, var=0.1)},
+                  pose=Pose(x=0.0, y=0.0, theta=0.0), frame_heading=0.0,
+                  channel={"ap0": ChannelSummary(d0=-20.0, eta=3.0, info=(1.0, 0.0, 10.0))})
+
+
+def test_a_fresh_seq_on_an_older_tick_is_a_replay_refused_and_named() -> None:
+    core = AgentCore("r0", load_scenario(SCENARIOS / "byzantine.yaml"))
+    assert core.on_gossip(_gossip("r4", 1, 10)) and core.on_gossip(_gossip("r4", 2, 11))
+    assert not core.on_gossip(_gossip("r4", 3, 5))  # recorded traffic sent again under a new seq
+    assert core.peers["r4"].latest is not None and core.peers["r4"].latest.tick == 11
+    assert core.trust.suspects == {"r4": "replay"}
+    assert core.on_gossip(_gossip("r3", 1, 4)) and core.on_gossip(_gossip("r3", 2, 4))  # a re-send of a tick: fine
+    assert core.trust.suspects == {"r4": "replay"}
+    core.close()
+
+
+def _run_liar(sets: list[str], ticks: int) -> list[list[Gossip]]:
+    sc = load_scenario(SCENARIOS / "byzantine.yaml", sets)
+    core = AgentCore("r4", sc)
+    out = []
+    for t in range(ticks):
+        core.on_sense(Sense(v=1, robot="r4", tick=t, t=t * sc.dt, odom=Pose(x=0.01 * t, y=0.0, theta=0.0),
+                            compass=0.0, rssi={"ap0": -40.0 - 0.01 * t}))
+        out.append(core.outgoing(t))
+        core.finish(t)
+    core.close()
+    return out
+
+
+def test_a_byzantine_robot_replays_its_old_gossip_under_a_fresh_seq() -> None:
+    out = _run_liar(["faults.byzantine.robot=r4", "faults.byzantine.replay=true"], REPLAY_LAG_TICKS + 3)
+    assert all(len(o) == 1 for o in out[:REPLAY_LAG_TICKS])
+    genuine, replay = out[REPLAY_LAG_TICKS]
+    assert replay.tick == 0 and replay.seq > genuine.seq and genuine.tick == REPLAY_LAG_TICKS
+    seqs = [g.seq for o in out for g in o]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_a_byzantine_robot_shifts_its_ap_estimates_as_they_leave() -> None:
+    honest = _run_liar([], 60)
+    liar = _run_liar(["faults.byzantine.robot=r4", "faults.byzantine.ap_offset_m=3.0",
+                      "faults.byzantine.d0_offset_db=20.0"], 60)
+    pairs = [(h[0], g[0]) for h, g in zip(honest, liar, strict=True) if h[0].ap]
+    assert pairs
+    for h, g in pairs:
+        assert abs(g.ap["ap0"].x - h.ap["ap0"].x - 3.0) < 1e-3 and g.ap["ap0"].y == h.ap["ap0"].y
+        if h.channel:
+            assert abs(g.channel["ap0"].d0 - h.channel["ap0"].d0 - 20.0) < 1e-2  # type: ignore[index]
