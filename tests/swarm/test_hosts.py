@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import SCENARIOS
+from tests.procs import stop_all
 
 pytestmark = pytest.mark.integration
 PAPER = SCENARIOS / "paper_3robots.yaml"
@@ -109,10 +110,7 @@ def _by_hand(lan: Lan, out: Path, mode: str) -> None:
         for a in agents:
             assert a.wait(timeout=60) == 0
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                p.wait(timeout=20)
+        stop_all(procs)
 
 
 @pytest.mark.parametrize("mode", ["peer", "client"])
@@ -179,10 +177,7 @@ def test_a_link_down_for_5_s_heals_in_real_time(lan: Lan, tmp_path: Path) -> Non
         for p in procs[1:]:
             assert p.wait(timeout=120) == 0
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                p.wait(timeout=20)
+        stop_all(procs)
     from swarm.scenario import load_scenario
 
     (out / "scenario.yaml").write_text(load_scenario(PAPER, [s for s in scen[1:] if s != "--set"]).to_yaml())

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import stat
 import subprocess
@@ -59,21 +60,28 @@ def test_certs_cli_writes_private_keys_0600_and_never_overwrites(tmp_path: Path)
     assert bad.returncode == 2 and "ROLE" in bad.stderr
 
 
+@contextlib.contextmanager
+def _router(folder: Path, log_path: Path) -> Iterator[str]:
+    """A secure ``swarm router`` on a free port with ``folder``'s certificates; its locator."""
+    entry = free_tcp_locator()
+    with log_path.open("w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", str(PAPER), "--set",
+                                 "security.tls=true", "--certs", str(folder), "--listen", entry],
+                                stdout=log, stderr=subprocess.STDOUT)
+        try:
+            wait_listening(entry, proc)  # a loaded machine starts the router slower than a join times out
+            yield entry
+        finally:
+            proc.terminate()
+            proc.wait(timeout=20)
+
+
 @pytest.fixture(scope="module")
 def secure_router(tmp_path_factory) -> Iterator[tuple[str, Path]]:
     folder = tmp_path_factory.mktemp("certs")
     issue_run(folder, ["r0", "r1", "r2"], "test")
-    entry = free_tcp_locator()
-    log = (folder / "router.log").open("w")
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", str(PAPER), "--set", "security.tls=true",
-                             "--certs", str(folder), "--listen", entry], stdout=log, stderr=subprocess.STDOUT)
-    wait_listening(entry, proc)  # a loaded machine starts the router slower than a join times out
-    try:
+    with _router(folder, folder / "router.log") as entry:
         yield entry, folder
-    finally:
-        proc.terminate()
-        proc.wait(timeout=20)
-        log.close()
 
 
 def _session(entry: str, files: object | None) -> zenoh.Session:
@@ -297,17 +305,8 @@ def router_revoking_r1(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     folder = tmp_path / "certs"
     issue_run(folder, ["r0", "r1", "r2"], "test")
     revoke(folder, "agent", "r1")
-    entry = free_tcp_locator()
-    log = (tmp_path / "router.log").open("w")
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", str(PAPER), "--set", "security.tls=true",
-                             "--certs", str(folder), "--listen", entry], stdout=log, stderr=subprocess.STDOUT)
-    wait_listening(entry, proc)
-    try:
+    with _router(folder, tmp_path / "router.log") as entry:
         yield entry, folder
-    finally:
-        proc.terminate()
-        proc.wait(timeout=20)
-        log.close()
     assert "refusing revoked certificates: agent-r1" in (tmp_path / "router.log").read_text()
 
 
