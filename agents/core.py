@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix,
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
-from agents.estimation.trust import map_misfit, misfit_outliers, screen_channels
+from agents.estimation.trust import MIN_JUDGED, map_misfit, misfit_outliers, screen_channels
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
@@ -464,13 +465,17 @@ class AgentCore:
         return self._result
 
     def _judge_ap_claims(self, gossip: dict[str, Gossip], tick: int) -> None:
-        """Each robot's AP claim against its own map summary, once per new map (robust fusion): a
-        peer whose claim its own readings do not support, as every robot's do, fails the check."""
+        """Each robot's AP claims against its own map summary, once per new map (robust fusion): a
+        peer whose claims its own readings do not support, as every robot's do, for most of the
+        APs judged, fails the check (real radio breaks the law near one AP or another for
+        everybody; a liar's claims fail at every AP it shifts)."""
         maps = {rid: pm for rid in gossip if (pm := self._peer_map(rid, tick)) is not None}
         key = tuple(sorted((rid, t) for rid, (t, _) in maps.items()))
         if not maps or key == self._judged or self.own_map is None:
             return
         self._judged = key
+        judged: Counter[str] = Counter()
+        failed: dict[str, list[str]] = {}
         for ap in self.estimator.ap_ids:
             f = self.fixes.get(ap)
             if f is None or not f.ready:
@@ -484,10 +489,16 @@ class AgentCore:
                 if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],
                                                      at, eta)) is not None:
                     misfits[rid] = v
+            if len(misfits) < MIN_JUDGED:
+                continue
+            judged.update(misfits)
+            med = float(np.median(list(misfits.values())))
             for rid, v in misfit_outliers(misfits).items():
-                if rid != self.robot:
-                    self.trust.fail(rid, "ap_claim", f"{ap} estimate {v:.1f} dB off its own map "
-                                    f"(median robot {float(np.median(list(misfits.values()))):.1f} dB)")
+                failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
+        for rid, why in failed.items():
+            if rid != self.robot and len(why) > judged[rid] / 2:
+                self.trust.fail(rid, "ap_claim", f"AP estimates off its own map at {len(why)} of "
+                                f"{judged[rid]} APs: {'; '.join(why[:3])}")
 
     def _distrusted(self, rid: str, cov: Sym2) -> Sym2:
         """A peer named for an AP claim its own map contradicts: its Eq. 11 estimate says so (it may

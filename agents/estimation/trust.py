@@ -12,7 +12,8 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
   per cell, its frame) must be explained by its own AP estimate through the log-distance law about
   as well as every robot's map is by its own estimate; a robot that claims an AP metres from where
   its own readings put it stands out against the median robot (:func:`misfit_outliers`), real
-  buildings' misfits included, since every robot suffers them alike.
+  buildings' misfits included, since every robot suffers them alike; the agent names a peer only
+  when most of the APs judged say so (real radio breaks the law near one AP or another).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
 MISFIT_RATIO = 2.0  # a peer's misfit above twice the median robot's ...
 MISFIT_MARGIN_DB = 3.0  # ... and more than this above it is an outlier
+MIN_JUDGED = 3  # robots whose maps are judged together, at least (a median needs a majority)
 
 
 def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
@@ -72,7 +74,7 @@ def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | N
 
 def misfit_outliers(misfits: dict[str, float]) -> dict[str, float]:
     """The robots whose misfit stands out against the median robot's (at least 3 judged)."""
-    if len(misfits) < 3:
+    if len(misfits) < MIN_JUDGED:
         return {}
     med = float(np.median(list(misfits.values())))
     limit = max(MISFIT_RATIO * med, med + MISFIT_MARGIN_DB)
