@@ -22,7 +22,7 @@ from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix,
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
-from agents.estimation.trust import MIN_JUDGED, map_misfit, misfit_outliers, screen_channels
+from agents.estimation.trust import CLAIM_MAX_VAR, MIN_JUDGED, map_misfit, misfit_outliers, screen_channels
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
@@ -481,9 +481,10 @@ class AgentCore:
             if f is None or not f.ready:
                 continue
             eta = float((f.posterior.own_beta if f.posterior is not None else BASE_PRIOR).mean[1])
-            claims = {self.robot: (self.own_map, np.array([f.x, f.y]))}
-            claims |= {rid: (cm, np.array([gossip[rid].ap[ap].x, gossip[rid].ap[ap].y]))
-                       for rid, (_, cm) in maps.items() if ap in gossip[rid].ap}
+            # only confident claims are judged: a robot that says it does not know is not lying
+            claims = {self.robot: (self.own_map, np.array([f.x, f.y]))} if f.var <= CLAIM_MAX_VAR else {}
+            claims |= {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
+                       if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
             misfits = {}
             for rid, (cm, at) in claims.items():
                 if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],

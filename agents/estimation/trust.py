@@ -27,6 +27,8 @@ CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom
 # covariance added to every channel comparison: (3 dB)^2 on d0 (two radios' offsets, 2 dB each,
 # plus slack), (0.3)^2 on eta (the base prior's std: a fit's eta is the least certain part)
 CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
+REST_MAX_D0_VAR = 4.0**2  # dB^2: the others must know d0 this well to judge a summary (else it waits)
+CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
 MISFIT_RATIO = 2.0  # a peer's misfit above twice the median robot's ...
@@ -41,20 +43,27 @@ def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
 
 def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2]) -> tuple[list[str], dict[str, float]]:
     """The peers whose summaries agree with the rest, and the rejected ones with their squared
-    Mahalanobis distance (chi-square, 2 dof) to the consensus of the others."""
+    Mahalanobis distance (chi-square, 2 dof) to the consensus of the others. A summary the others
+    cannot judge yet (their d0 vaguer than :data:`REST_MAX_D0_VAR`) is neither: it waits, so a
+    lone liar is never taken unopposed."""
     kept, rejected = dict(peers), {}
-    while len(kept) + (own is not None) >= 2:
+    while kept:
         worst, worst_d2 = None, CHI2_2_999
         for rid, g in kept.items():
             others = [h for r, h in kept.items() if r != rid] + ([own] if own is not None else [])
-            d2 = _disagreement(g, fused_prior(others))
+            d2 = _disagreement(g, fused_prior(others)) if others else 0.0
             if d2 > worst_d2:
                 worst, worst_d2 = rid, d2
         if worst is None:
             break
         rejected[worst] = worst_d2
         del kept[worst]
-    return sorted(kept), rejected
+    judged = [rid for rid in kept if _informative([h for r, h in kept.items() if r != rid] + ([own] if own else []))]
+    return sorted(judged), rejected
+
+
+def _informative(sources: list[Gaussian2]) -> bool:
+    return bool(sources) and float(fused_prior(sources).cov[0, 0]) <= REST_MAX_D0_VAR
 
 
 def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
