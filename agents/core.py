@@ -289,7 +289,7 @@ class AgentCore:
         kept, rejected = screen_channels(mine, peers)
         for rid, d2 in rejected.items():
             self.trust.fail(rid, "channel", f"{ap} summary {d2:.0f} (chi-square 2) from the others'")
-        return fused_prior([peers[r] for r in kept]) if kept else BASE_PRIOR
+        return fused_prior(list(kept.values())) if kept else BASE_PRIOR
 
     # ---------------------------------------------------------------- map summaries
     def _map_tick_of_period(self, robot_index: int, period_start: int) -> int | None:

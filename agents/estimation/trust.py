@@ -27,7 +27,8 @@ CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom
 # covariance added to every channel comparison: (3 dB)^2 on d0 (two radios' offsets, 2 dB each,
 # plus slack), (0.3)^2 on eta (the base prior's std: a fit's eta is the least certain part)
 CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
-REST_MAX_D0_VAR = 4.0**2  # dB^2: the others must know d0 this well to judge a summary (else it waits)
+REST_MAX_D0_VAR = 4.0**2  # dB^2: the others must know d0 this well to judge a summary
+UNJUDGED_INFLATE = 4.0  # an unjudged summary's covariance is taken this many times wider
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
@@ -41,11 +42,12 @@ def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
     return float(d @ np.linalg.solve(one.cov + rest.cov + CHANNEL_FLOOR, d))
 
 
-def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2]) -> tuple[list[str], dict[str, float]]:
-    """The peers whose summaries agree with the rest, and the rejected ones with their squared
-    Mahalanobis distance (chi-square, 2 dof) to the consensus of the others. A summary the others
-    cannot judge yet (their d0 vaguer than :data:`REST_MAX_D0_VAR`) is neither: it waits, so a
-    lone liar is never taken unopposed."""
+def screen_channels(own: Gaussian2 | None,
+                    peers: dict[str, Gaussian2]) -> tuple[dict[str, Gaussian2], dict[str, float]]:
+    """The peers whose summaries agree with the rest (to fuse), and the rejected ones with their
+    squared Mahalanobis distance (chi-square, 2 dof) to the consensus of the others. A summary the
+    others cannot judge yet (their d0 vaguer than :data:`REST_MAX_D0_VAR`) is kept with its
+    covariance times :data:`UNJUDGED_INFLATE`: a lone liar moves the prior a quarter as much."""
     kept, rejected = dict(peers), {}
     while kept:
         worst, worst_d2 = None, CHI2_2_999
@@ -58,8 +60,12 @@ def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2]) -> tuple
             break
         rejected[worst] = worst_d2
         del kept[worst]
-    judged = [rid for rid in kept if _informative([h for r, h in kept.items() if r != rid] + ([own] if own else []))]
-    return sorted(judged), rejected
+    out = {}
+    for rid in sorted(kept):
+        g = kept[rid]
+        judged = _informative([h for r, h in kept.items() if r != rid] + ([own] if own is not None else []))
+        out[rid] = g if judged else Gaussian2(g.mean, g.cov * UNJUDGED_INFLATE)
+    return out, rejected
 
 
 def _informative(sources: list[Gaussian2]) -> bool:
