@@ -88,6 +88,11 @@ class HeadingFilter:
         return max(-2.0 * math.log(max(r, 1e-12)), 0.0) / self.n
 
 
+def _widened(cov: Sym2, extra: float) -> Sym2:
+    """``cov`` plus ``extra`` (m^2) on each axis."""
+    return ((cov[0][0] + extra, cov[0][1]), (cov[1][0], cov[1][1] + extra))
+
+
 class AgentCore:
     """Everything one robot's agent knows and does; state is small and message-driven."""
 
@@ -504,10 +509,7 @@ class AgentCore:
     def _distrusted(self, rid: str, cov: Sym2) -> Sym2:
         """A peer named for an AP claim its own map contradicts: its Eq. 11 estimate says so (it may
         be anywhere in the arena)."""
-        if not self.trust.named(rid, "ap_claim"):
-            return cov
-        v = self.suspect_var
-        return ((cov[0][0] + v, cov[0][1]), (cov[1][0], cov[1][1] + v))
+        return _widened(cov, self.suspect_var) if self.trust.named(rid, "ap_claim") else cov
 
     def _aged(self, cov: Sym2, age: int) -> Sym2:
         """A neighbour's covariance widened for the ticks since its pose was sent: it may have
@@ -516,8 +518,7 @@ class AgentCore:
         if age <= 0:
             return cov
         r = age * self.sc.robots.max_speed * self.sc.dt
-        extra = r * r / 4.0
-        return ((cov[0][0] + extra, cov[0][1]), (cov[1][0], cov[1][1] + extra))
+        return _widened(cov, r * r / 4.0)
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:
         behavior = self.sc.agent.behavior

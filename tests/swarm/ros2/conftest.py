@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from swarm.keys import KeySpace
 from swarm.transport import free_tcp_locator
 from tests.conftest import SCENARIOS
 from tests.procs import start, stop_all, wait_listening
@@ -20,6 +21,7 @@ SETS = ["--set", f"ticks={TICKS}", "--set", "metrics.warmup_ticks=5", "--set", "
         "--set", "ros2.enabled=true"]
 NS2 = "paper_3robots"
 DT = 0.033
+KEYS = KeySpace("paper-3robots")  # the scenario's key space (its name; the ROS 2 namespace is NS2)
 
 
 @pytest.fixture
@@ -46,7 +48,7 @@ def wait_alive(session: zenoh.Session, robots: list[str], timeout: float = 120.0
     """Until every agent's liveliness token is up (each declares it after its subscriptions)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        got = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in session.liveliness().get("swarm/paper-3robots/alive/agent/*")
+        got = {str(r.ok.key_expr).rsplit("/", 1)[-1] for r in session.liveliness().get(KEYS.alive_all("agent"))
                if r.ok is not None}
         if set(robots) <= got:
             return
