@@ -22,7 +22,18 @@ from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix,
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
-from agents.estimation.trust import CLAIM_MAX_VAR, MIN_JUDGED, map_misfit, misfit_outliers, screen_channels
+from agents.estimation.trust import (
+    CHI2_2_999,
+    CLAIM_MAX_VAR,
+    MIN_JUDGED,
+    OWN_DATA_NAME_NATS,
+    level_contradicts,
+    map_level,
+    map_misfit,
+    misfit_outliers,
+    refused_by_own_data,
+    screen_channels,
+)
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
@@ -286,15 +297,35 @@ class AgentCore:
             g = self.peers[rid].latest
             if g is not None and g.channel and ap in g.channel:
                 c = g.channel[ap]
-                peers[rid] = Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info))))
+                summary = Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info))))
+                if (level := self._own_map_level(rid, g, ap, c.eta)) is not None \
+                        and level_contradicts(level, c.d0, float(summary.cov[0, 0])):
+                    self.trust.fail(rid, "channel", f"{ap} summary d0 {c.d0:.1f} dB, its own map says {level:.1f}")
+                    continue
+                peers[rid] = summary
         if not peers:
             return BASE_PRIOR
         fix = self.fixes.get(ap)
         mine = fix.posterior.own_beta if fix is not None and fix.posterior is not None else None
         kept, rejected = screen_channels(mine, peers)
         for rid, d2 in rejected.items():
-            self.trust.fail(rid, "channel", f"{ap} summary {d2:.0f} (chi-square 2) from the others'")
+            if d2 > CHI2_2_999:
+                self.trust.fail(rid, "channel", f"{ap} summary {d2:.0f} (chi-square 2) from the others'")
+        level1 = fix.posterior.evidence if fix is not None and fix.posterior is not None else None
+        if level1 is not None and kept:
+            for rid, nats in refused_by_own_data(level1.log_evidence, kept).items():
+                del kept[rid]
+                if nats > OWN_DATA_NAME_NATS:  # a soft disagreement is not yet evidence of a lie
+                    self.trust.fail(rid, "channel", f"{ap} summary costs this robot's own samples {nats:.0f} nats")
         return fused_prior(list(kept.values())) if kept else BASE_PRIOR
+
+    def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:
+        """The d0 peer ``rid``'s own map implies at its own claim for ``ap`` (None: no map or claim)."""
+        pm = self._peer_map(rid, self.tick)
+        if pm is None or ap not in pm[1].aps or ap not in g.ap:
+            return None
+        cm, k = pm[1], pm[1].aps.index(ap)
+        return map_level(cm.P, cm.M[:, k], cm.N[:, k], np.array([g.ap[ap].x, g.ap[ap].y]), eta)
 
     # ---------------------------------------------------------------- map summaries
     def _map_tick_of_period(self, robot_index: int, period_start: int) -> int | None:
@@ -486,21 +517,25 @@ class AgentCore:
             if f is None or not f.ready:
                 continue
             eta = float((f.posterior.own_beta if f.posterior is not None else BASE_PRIOR).mean[1])
-            # only confident claims are judged: a robot that says it does not know is not lying
-            claims = {self.robot: (self.own_map, np.array([f.x, f.y]))} if f.var <= CLAIM_MAX_VAR else {}
-            claims |= {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
-                       if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
-            misfits = {}
-            for rid, (cm, at) in claims.items():
+            claims = {self.robot: (self.own_map, np.array([f.x, f.y]), f.var)}
+            claims |= {rid: (cm, np.array([e.x, e.y]), e.var) for rid, (_, cm) in maps.items()
+                       if (e := gossip[rid].ap.get(ap)) is not None}
+            misfits, confident = {}, set()
+            for rid, (cm, at, var) in claims.items():
                 if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],
                                                      at, eta)) is not None:
                     misfits[rid] = v
+                    if var <= CLAIM_MAX_VAR:
+                        confident.add(rid)
             if len(misfits) < MIN_JUDGED:
                 continue
-            judged.update(misfits)
+            # every claim sets the yardstick, only confident ones can fail it: a robot that says
+            # it does not know where the AP is is not lying
+            judged.update({r: 1 for r in confident})
             med = float(np.median(list(misfits.values())))
             for rid, v in misfit_outliers(misfits).items():
-                failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
+                if rid in confident:
+                    failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
         for rid, why in failed.items():
             if rid != self.robot and len(why) > judged[rid] / 2:
                 self.trust.fail(rid, "ap_claim", f"AP estimates off its own map at {len(why)} of "

@@ -64,11 +64,12 @@ def delivered_senses(senses: list[Sense], sc: Scenario, tick: int) -> list[Sense
 
 
 def tampered(b: Byzantine, g: Gossip) -> Gossip:
-    """A byzantine robot's gossip as it leaves: channel d0 and AP x shifted (SPEC-free test fault)."""
-    if b.d0_offset_db == 0.0 and b.ap_offset_m == 0.0:
+    """A byzantine robot's gossip as it leaves: channel d0 and AP x shifted, or its channel withheld
+    (SPEC-free test fault)."""
+    if b.d0_offset_db == 0.0 and b.ap_offset_m == 0.0 and not b.withhold_channel:
         return g
     ap = {a: e.model_copy(update={"x": round(e.x + b.ap_offset_m, 4)}) for a, e in g.ap.items()}
-    channel = None if g.channel is None else {
+    channel = None if g.channel is None or b.withhold_channel else {
         a: c.model_copy(update={"d0": round(c.d0 + b.d0_offset_db, 3)}) for a, c in g.channel.items()}
     return g.model_copy(update={"ap": ap, "channel": channel})
 

@@ -206,12 +206,15 @@ class Byzantine(_Frozen):
     """A robot that lies with a valid certificate (compromised, or a broken radio), to test robust
     fusion: its agent alters its gossip as it leaves. ``d0_offset_db`` is added to every channel
     summary's ``d0``, ``ap_offset_m`` to every AP estimate's ``x`` (its own frame), and ``replay``
-    sends, after each gossip, the one it made ``REPLAY_LAG_TICKS`` earlier again with a fresh seq."""
+    sends, after each gossip, the one it made ``REPLAY_LAG_TICKS`` earlier again with a fresh seq.
+    ``withhold_channel`` sends no channel summaries at all (no lie: the reference a filter that
+    refuses every lie of this robot can at best reach, for the benchmark)."""
 
     robot: Annotated[str, Field(pattern=r"^r[0-9]{1,4}$")]
     d0_offset_db: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     ap_offset_m: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     replay: bool = False
+    withhold_channel: bool = False
 
 
 class Faults(_Frozen):

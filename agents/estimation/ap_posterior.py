@@ -242,6 +242,21 @@ class Level:
 
 
 @dataclass(frozen=True)
+class Evidence:
+    """Level 1 of a fit (the whole prior box, before any window): enough to score another
+    ``(d0, eta)`` prior against the same samples, ``log p(y | prior)`` with ``c`` marginalised
+    over the box (robust fusion: a peer's channel summary is judged against this robot's data)."""
+
+    cand: _Candidates
+    st: _Stats
+    log_prior_c: Array  # log density of each candidate c plus the log of its cell area
+
+    def log_evidence(self, prior: Gaussian2) -> float:
+        logp, _, _ = _weights_given_c(self.cand, self.st, prior)
+        return float(logsumexp(logp + self.log_prior_c))
+
+
+@dataclass(frozen=True)
 class ApPosterior:
     """The AP posterior in the robot's own frame, and what the samples say about the channel."""
 
@@ -254,6 +269,7 @@ class ApPosterior:
     mode: Array  # the best grid point of the finest level (MAP of the log-distance model)
     levels: tuple[Level, ...] = field(default=())
     discrepancy: Array | None = None  # the model-discrepancy covariance included in ``cov`` (m^2)
+    evidence: Evidence | None = None  # the box-wide level, to score other channel priors
 
     @property
     def var(self) -> float:
@@ -274,9 +290,15 @@ def _grid(center: Array, half: Array, n: int) -> tuple[Array, Array, Array]:
     return xs, ys, np.column_stack([gx.ravel(), gy.ravel()])
 
 
-def _next_window(C: Array, logw: Array, cell: Array, center: Array, half: Array) -> tuple[Array, Array]:
-    """Bounding box of the cells within LOG_WINDOW of the best, grown by one cell."""
-    keep = C[logw >= logw.max() - LOG_WINDOW]
+def _next_window(C: Array, logws: tuple[Array, ...], cell: Array, center: Array,
+                 half: Array) -> tuple[Array, Array]:
+    """Bounding box of the cells within LOG_WINDOW of the best under any of ``logws``, grown by one
+    cell."""
+    near = np.zeros(len(C), bool)
+    for logw in logws:
+        if np.isfinite(logw).any():
+            near |= logw >= logw.max() - LOG_WINDOW
+    keep = C[near] if near.any() else C
     lo = np.maximum(keep.min(0) - cell, center - half)
     hi = np.minimum(keep.max(0) + cell, center + half)
     return 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), cell)
@@ -320,6 +342,8 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         logp, b_mean, b_cov = _weights_given_c(cand, st, prior)
         logw = logp + box.log_density(C)
         log_area = float(np.log(cell[0] * cell[1]))
+        if k == 0:
+            level1 = Evidence(cand, st, box.log_density(C) + log_area)
         # in log space: an evidence of 300 samples is far below the smallest double
         log_z = float(np.logaddexp(log_outside, logsumexp(logw) + log_area)) \
             if np.isfinite(logw).any() else -np.inf
@@ -328,7 +352,11 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         trace.append(Level(xs, ys, w.reshape(len(ys), len(xs))))
         if k == levels - 1:
             break
-        new_center, new_half = _next_window(C, logw, cell, center, half)
+        # the window also keeps what the samples alone say (BASE_PRIOR): ``own_beta`` is computed
+        # on the finest level, and a window only a wrong fused prior picked would make this
+        # robot's own evidence agree with it (robust fusion)
+        logw0 = _weights_given_c(cand, st, BASE_PRIOR)[0] + box.log_density(C)
+        new_center, new_half = _next_window(C, (logw, logw0), cell, center, half)
         inside = (np.abs(C - new_center) <= new_half + 1e-12).all(1)
         tail = float(w[~inside].sum())
         log_outside = log_z + np.log(tail) if tail > 0 and np.isfinite(log_z) else -np.inf
@@ -351,4 +379,4 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         cov = p1 * (post.cov + np.outer(d1, d1)) + (1 - p1) * (flat.cov + np.outer(d0, d0))
         post = Gaussian2(m, 0.5 * (cov + cov.T))
     return ApPosterior(post.mean, post.cov, beta, own, p1, float(log_z), C[int(np.argmax(logw))].copy(),
-                       tuple(trace))
+                       tuple(trace), evidence=level1)

@@ -8,6 +8,11 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
   :data:`CHANNEL_FLOOR` (radios differ by a d0 offset, :data:`agents.estimation.channel.OFFSET_STD`,
   and a fit's covariance ignores model discrepancy). The worst outlier is removed and the rest
   judged again, so one liar cannot drag the consensus onto an honest peer.
+* **channel summaries against this robot's own samples** (:func:`refused_by_own_data`): a summary
+  must not make this robot's own readings much less likely than the prior without it
+  (``log p(y | prior)``, the AP position marginalised over the whole box): a d0 20 dB off predicts
+  readings 20 dB louder than this robot heard wherever the AP may be, which it can judge from its
+  first samples on, before the other peers' summaries are sharp enough to.
 * **AP claim against the peer's own map** (:func:`map_misfit`): a peer's map summary (mean RSSI
   per cell, its frame) must be explained by its own AP estimate through the log-distance law about
   as well as every robot's map is by its own estimate; a robot that claims an AP metres from where
@@ -18,22 +23,36 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-from agents.estimation.ap_posterior import Array, Gaussian2
+from agents.estimation.ap_posterior import BASE_PRIOR, Array, Gaussian2
 from agents.estimation.channel import fused_prior
 
-CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom
+CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom: counted against a peer
+CHI2_2_99 = 9.210  # 99 %: dropped from this prior (a wrong summary costs more than a lost honest one)
 # covariance added to every channel comparison: (3 dB)^2 on d0 (two radios' offsets, 2 dB each,
 # plus slack), (0.3)^2 on eta (the base prior's std: a fit's eta is the least certain part)
 CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
 REST_MAX_D0_VAR = 4.0**2  # dB^2: the others must know d0 this well to judge a summary
 UNJUDGED_INFLATE = 4.0  # an unjudged summary's covariance is taken this many times wider
+# A summary is dropped from this fit when this robot's own samples are better explained without it
+# by more than OWN_DATA_NATS: the MAP choice of a prior mixing "the summary holds" with "it does
+# not" at odds of e^3 (about 5 % prior probability that a peer's summary is wrong). Honest peers
+# cost < 1 nat in the simulated scenarios; a 20 dB d0 lie 1-7 nats early on (the AP position can
+# move to absorb part of it), where no other peer can judge it yet.
+OWN_DATA_NATS = 3.0
+OWN_DATA_NAME_NATS = 10.0  # ... and counted against the peer beyond this (odds e^10)
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
 MISFIT_RATIO = 2.0  # a peer's misfit above twice the median robot's ...
 MISFIT_MARGIN_DB = 3.0  # ... and more than this above it is an outlier
+# a summary's d0 more than LEVEL_MARGIN_DB + LEVEL_SIGMAS std from its own map's level is a lie
+# (honest robots: within 9 dB in the simulated scenarios, most within 1-2 dB; a 20 dB lie: 19-21)
+LEVEL_MARGIN_DB = 10.0
+LEVEL_SIGMAS = 3.0
 MIN_JUDGED = 3  # robots whose maps are judged together, at least (a median needs a majority)
 
 
@@ -42,15 +61,15 @@ def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
     return float(d @ np.linalg.solve(one.cov + rest.cov + CHANNEL_FLOOR, d))
 
 
-def screen_channels(own: Gaussian2 | None,
-                    peers: dict[str, Gaussian2]) -> tuple[dict[str, Gaussian2], dict[str, float]]:
+def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2],
+                    limit: float = CHI2_2_99) -> tuple[dict[str, Gaussian2], dict[str, float]]:
     """The peers whose summaries agree with the rest (to fuse), and the rejected ones with their
     squared Mahalanobis distance (chi-square, 2 dof) to the consensus of the others. A summary the
     others cannot judge yet (their d0 vaguer than :data:`REST_MAX_D0_VAR`) is kept with its
     covariance times :data:`UNJUDGED_INFLATE`: a lone liar moves the prior a quarter as much."""
     kept, rejected = dict(peers), {}
     while kept:
-        worst, worst_d2 = None, CHI2_2_999
+        worst, worst_d2 = None, limit
         for rid, g in kept.items():
             others = [h for r, h in kept.items() if r != rid] + ([own] if own is not None else [])
             d2 = _disagreement(g, fused_prior(others)) if others else 0.0
@@ -72,19 +91,60 @@ def _informative(sources: list[Gaussian2]) -> bool:
     return bool(sources) and float(fused_prior(sources).cov[0, 0]) <= REST_MAX_D0_VAR
 
 
-def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
-    """Weighted std (dB) of a map's cell means about the log-distance law from ``ap`` with path
-    loss exponent ``eta`` (its level fitted: d0 and the radio's offset do not matter); None when
-    the map holds too few readings of the AP. ``P`` (K, 2) cells, ``m`` (K,) mean RSSI (NaN: not
-    heard), ``n`` (K,) readings."""
+def refused_by_own_data(score: Callable[[Gaussian2], float], peers: dict[str, Gaussian2],
+                        nats: float = OWN_DATA_NATS) -> dict[str, float]:
+    """The peers whose summaries this robot's own samples refuse, with the log evidence each cost:
+    ``score(prior)`` is ``log p(y | prior)`` of its samples (:class:`~agents.estimation.ap_posterior.
+    Evidence`); a summary is refused when the prior fused without it explains the samples better by
+    more than ``nats``. The worst is removed first and the rest judged again."""
+    kept, refused = dict(peers), {}
+
+    def fused(group: list[Gaussian2]) -> Gaussian2:
+        return fused_prior(group) if group else BASE_PRIOR
+
+    while kept:
+        full = score(fused(list(kept.values())))
+        cost = {rid: score(fused([g for r, g in kept.items() if r != rid])) - full for rid in kept}
+        worst = max(cost, key=lambda r: cost[r])
+        if cost[worst] <= nats:
+            break
+        refused[worst] = cost[worst]
+        del kept[worst]
+    return refused
+
+
+def _levels(P: Array, m: Array, n: Array, ap: Array, eta: float) -> tuple[Array, Array] | None:
+    """Per cell ``m + 10 eta log10 d`` (= d0 + residual) and its weight; None below
+    :data:`MIN_MAP_READINGS` readings. ``P`` (K, 2) cells, ``m`` (K,) mean RSSI (NaN: not heard),
+    ``n`` (K,) readings."""
     ok = np.isfinite(m) & (n > 0)
     if n[ok].sum() < MIN_MAP_READINGS:
         return None
     d = np.maximum(np.linalg.norm(P[ok] - ap, axis=1), MIN_DISTANCE_M)
-    r = m[ok] + 10.0 * eta * np.log10(d)  # = d0 + residual
-    w = n[ok] / n[ok].sum()
-    level = float(w @ r)
-    return float(np.sqrt(w @ (r - level) ** 2))
+    return m[ok] + 10.0 * eta * np.log10(d), n[ok] / n[ok].sum()
+
+
+def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
+    """Weighted std (dB) of a map's cell means about the log-distance law from ``ap`` with path
+    loss exponent ``eta`` (its level fitted: d0 and the radio's offset do not matter); None when
+    the map holds too few readings of the AP."""
+    if (lv := _levels(P, m, n, ap, eta)) is None:
+        return None
+    r, w = lv
+    return float(np.sqrt(w @ (r - w @ r) ** 2))
+
+
+def map_level(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
+    """The d0 a map's cell means imply with the AP at ``ap`` and path loss exponent ``eta``."""
+    lv = _levels(P, m, n, ap, eta)
+    return None if lv is None else float(lv[1] @ lv[0])
+
+
+def level_contradicts(level: float, d0: float, d0_var: float) -> bool:
+    """Whether a peer's channel summary ``d0`` contradicts the level its own map implies at its own
+    AP claim (:func:`map_level`): one radio, one set of readings, so no radio offset between them;
+    honest peers stay within a few dB (the level is a cruder fit than the posterior's)."""
+    return abs(level - d0) > LEVEL_MARGIN_DB + LEVEL_SIGMAS * np.sqrt(d0_var)
 
 
 def misfit_outliers(misfits: dict[str, float]) -> dict[str, float]:

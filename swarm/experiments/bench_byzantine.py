@@ -27,7 +27,11 @@ LIES = {
     "d0 +20 dB": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.d0_offset_db=20.0"],
     "AP +3 m": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.ap_offset_m=3.0"],
     "replay": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.replay=true"],
+    # no lie: r4 keeps its channel summaries to itself. A filter refusing every lie of r4's loses
+    # what its honest summaries would have told: this is the best it can reach
+    "r4 withholds channel": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.withhold_channel=true"],
 }
+HONEST = ("clean", "r4 withholds channel")
 TARGET_RATIO = 1.1
 
 
@@ -60,22 +64,34 @@ def run(out: Path, seeds: list[int], jobs: int = 2) -> dict[str, list[dict[str, 
     return res
 
 
+def _pooled(recs: list[dict[str, object]]) -> float:
+    return math.sqrt(sum(float(r["honest_rmse_m"]) ** 2 for r in recs) / len(recs))  # type: ignore[arg-type]
+
+
 def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> None:
-    clean = {r["seed"]: r for r in res["clean"]}
+    clean = {r["seed"]: float(r["honest_rmse_m"]) for r in res["clean"]}  # type: ignore[arg-type]
+    ref = {r["seed"]: float(r["honest_rmse_m"]) for r in res[HONEST[1]]}  # type: ignore[arg-type]
+    # r4 shared a channel summary at all only where withholding it changes the honest estimates
+    shared = {seed for seed in clean if ref[seed] != clean[seed]}
     rows = []
     for lie, recs in res.items():
-        ratios = [float(r["honest_rmse_m"]) / float(clean[r["seed"]]["honest_rmse_m"]) for r in recs]
-        pooled = math.sqrt(sum(float(r["honest_rmse_m"]) ** 2 for r in recs) / len(recs))
-        pooled_clean = math.sqrt(sum(float(r["honest_rmse_m"]) ** 2 for r in res["clean"]) / len(recs))
-        named = sum(r["suspect_peers"] == ([] if lie == "clean" else [LIAR]) for r in recs)
+        rmse = {r["seed"]: float(r["honest_rmse_m"]) for r in recs}  # type: ignore[arg-type]
+        ratios = [rmse[s] / clean[s] for s in rmse]
+        honest = lie in HONEST
+        named = sum(r["suspect_peers"] == ([] if honest else [LIAR]) for r in recs)
+        named_txt = f"{named}/{len(recs)}"
+        if lie.startswith("d0"):  # a channel lie is sent only by a robot that has a summary to share
+            sent = [r for r in recs if r["seed"] in shared]
+            named_txt += f" ({sum(r['suspect_peers'] == [LIAR] for r in sent)}/{len(sent)} that sent one)"
         others = sum(any(p != LIAR for p in r["suspect_peers"]) for r in recs)  # type: ignore[attr-defined]
-        rows.append([lie, f"{pooled:.3f}", f"{pooled / pooled_clean:.3f}", f"{max(ratios):.3f}",
-                     f"{sum(x <= TARGET_RATIO for x in ratios)}/{len(ratios)}",
-                     f"{named}/{len(recs)}", str(others)])
+        rows.append([lie, f"{_pooled(recs):.3f}", f"{_pooled(recs) / _pooled(res['clean']):.3f}",
+                     f"{max(ratios):.3f}", f"{sum(x <= TARGET_RATIO for x in ratios)}/{len(ratios)}",
+                     f"{_pooled(recs) / _pooled(res[HONEST[1]]):.3f}",
+                     f"{sum(rmse[s] / ref[s] <= TARGET_RATIO for s in rmse)}/{len(rmse)}", named_txt, str(others)])
     text = header + "\n\n" + rep.table(
-        ["run", "honest-pair RMSE m (10 seeds pooled)", "/ clean", "worst seed / clean",
-         f"seeds <= {TARGET_RATIO}x clean", "suspect_peers exactly " + ("[] / [r4]"), "runs naming an honest robot"],
-        rows)
+        ["run", "honest-pair RMSE m (pooled)", "/ clean", "worst seed / clean", f"seeds <= {TARGET_RATIO}x clean",
+         "/ r4 withholding", f"seeds <= {TARGET_RATIO}x withholding", "suspect_peers exactly [] / [r4]",
+         "runs naming an honest robot"], rows)
     per = [[str(r["seed"]), *(f"{float(x['honest_rmse_m']):.3f} {','.join(x['suspect_peers']) or '-'}"  # type: ignore[arg-type]
                               for x in (next(y for y in res[lie] if y["seed"] == r["seed"]) for lie in res))]
            for r in res["clean"]]
