@@ -137,6 +137,7 @@ def rendezvous(st: WalkState, pose: tuple[float, float, float], rng: np.random.G
     if meeting(neighbors, tolerance) == "met":
         return replace(st, converged=True), 0.0, 0.0
     pts = np.array([*[(pose[0] + x, pose[1] + y) for x, y, _ in neighbors], pose[:2]])
-    goal = tuple(float(v) for v in pts.mean(0))
+    mx, my = pts.mean(0)
+    goal = (float(mx), float(my))
     lin, ang = go_to(pose, goal, replace(lim, goal_tolerance=tolerance / 6))
     return replace(st, goal=goal, converged=False), lin, ang

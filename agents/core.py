@@ -26,12 +26,10 @@ from agents.estimation.trust import (
     CHI2_2_999,
     CLAIM_MAX_VAR,
     MIN_JUDGED,
-    OWN_DATA_NAME_NATS,
     level_contradicts,
     map_level,
     map_misfit,
     misfit_outliers,
-    refused_by_own_data,
     screen_channels,
 )
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
@@ -142,7 +140,7 @@ class AgentCore:
         rate = scenario.speed / scenario.dt
         self.gossip_every = 1 if self.lockstep else max(
             1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
-        self._plan: tuple[int, Future[object]] | None = None  # explore: (tick asked, the worker's job)
+        self._plan: tuple[int, Future[tuple[float, float]]] | None = None  # explore: (tick asked, the worker's job)
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
         self.recovered = 0  # samples fetched from the world's history after a restart
@@ -311,12 +309,6 @@ class AgentCore:
         for rid, d2 in rejected.items():
             if d2 > CHI2_2_999:
                 self.trust.fail(rid, "channel", f"{ap} summary {d2:.0f} (chi-square 2) from the others'")
-        level1 = fix.posterior.evidence if fix is not None and fix.posterior is not None else None
-        if level1 is not None and kept:
-            for rid, nats in refused_by_own_data(level1.log_evidence, kept).items():
-                del kept[rid]
-                if nats > OWN_DATA_NAME_NATS:  # a soft disagreement is not yet evidence of a lie
-                    self.trust.fail(rid, "channel", f"{ap} summary costs this robot's own samples {nats:.0f} nats")
         return fused_prior(list(kept.values())) if kept else BASE_PRIOR
 
     def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:
@@ -581,12 +573,12 @@ class AgentCore:
 
     def _belief(self) -> Belief | None:
         """The least-known AP's posterior, for the explore planner (None before the first fit)."""
-        fits = [(f.var, a, f) for a, f in self.fixes.items() if f.ready and f.posterior is not None]
+        fits = [(f.var, a, f, f.posterior) for a, f in self.fixes.items() if f.ready and f.posterior is not None]
         if not fits:
             return None
-        _, ap, f = max(fits, key=lambda v: (v[0], v[1]))
+        _, ap, f, post = max(fits, key=lambda v: (v[0], v[1]))
         h = self.estimator.hyper[ap]  # a fix with a posterior comes from a fit with these
-        return Belief(np.array([f.x, f.y]), f.cov2, float(f.posterior.beta.mean[1]),
+        return Belief(np.array([f.x, f.y]), f.cov2, float(post.beta.mean[1]),
                       float(h.signal_var + h.noise_var))
 
     def _explore(self) -> tuple[float, float]:
@@ -596,7 +588,7 @@ class AgentCore:
         if self._plan is not None:
             asked, job = self._plan
             if (self.tick >= asked + EXPLORE_LAG_TICKS) if self.lockstep else job.done():
-                planned = job.result()  # type: ignore[assignment]
+                planned = job.result()
                 self._plan = None
         belief = self._belief()
         if belief is None:

@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +55,8 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 # errors underestimates them (neighbouring blocks share their bias); 2 is what held the truth at
 # 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
 JACK_SCALE = 2.0
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -188,7 +190,7 @@ NOT_READY = ApFix(False)
 @dataclass
 class _Job:
     start_n: int
-    future: Future[object]
+    future: Future[tuple[object, float]]  # (the job's result, its CPU ms): see _timed
 
 
 class RobotEstimator:
@@ -345,13 +347,13 @@ class RobotEstimator:
         self._hyper_n[ap] = n
         return True
 
-    def _apply(self, ap: str, timed: object) -> None:
-        result, cpu_ms = timed  # type: ignore[misc]
+    def _apply(self, ap: str, timed: tuple[object, float]) -> None:
+        result, cpu_ms = timed
         self.refit_cpu_ms.append(cpu_ms)
         if isinstance(result, BayesFit):
             self.bayes[ap] = result
-        else:
-            self.gps[ap].apply(*result)  # type: ignore[misc]
+        elif isinstance(result, tuple):  # fit_model's (hyper, mean function)
+            self.gps[ap].apply(*result)
         self.refits += 1
 
     def _schedule(self) -> None:
@@ -408,11 +410,11 @@ class RobotEstimator:
             hit = self._fixes[ap] = _posterior_fix(post)
         return hit
 
-    def run_async(self, fn: Callable[..., object], *args: object) -> Future[object]:
+    def run_async(self, fn: Callable[..., T], *args: object) -> Future[T]:
         """A pure job for the refit worker, or computed inline without one: the refits, and the
         explore planner."""
         if self._pool is None:
-            done: Future[object] = Future()
+            done: Future[T] = Future()
             done.set_result(fn(*args))
             return done
         return self._pool.submit(fn, *args)

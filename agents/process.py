@@ -12,10 +12,10 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from threadpoolctl import threadpool_limits
 
@@ -26,7 +26,7 @@ from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
-from swarm.messages import Pose, Sense, encode
+from swarm.messages import Cmd, Estimate, Gossip, MapSummary, Message, Pose, Sense, encode
 from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.status import serve
@@ -82,7 +82,7 @@ class CpuParts:
 class AgentLoop:
     """The process's state between zenoh and the core: what to publish, what is pending."""
 
-    def __init__(self, core: AgentCore, pubs: dict[str, object], opts: AgentOptions,
+    def __init__(self, core: AgentCore, pubs: Mapping[str, Any], opts: AgentOptions,
                  viz: AgentViz | None, estimates: History | None = None,
                  fetch: Callable[[int], list[Sense]] | None = None) -> None:
         self.core = core
@@ -104,38 +104,39 @@ class AgentLoop:
         self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "map_bytes": 0, "map_count": 0,
                       "deadline_misses": 0, "ticks": 0}
 
-    def put(self, name: str, msg: object) -> int:
+    def put(self, name: str, msg: Gossip | Estimate | Cmd | MapSummary) -> int:
         self.cpu.mark(None)
-        payload = encode(msg)  # type: ignore[arg-type]
+        payload = encode(msg)
         # gossip carries this session's id: receivers notice two sessions speaking for one robot
-        self.pubs[name].put(payload, attachment=self.source if name == "gossip" else None)  # type: ignore[attr-defined]
+        self.pubs[name].put(payload, attachment=self.source if name == "gossip" else None)
         if name == "estimate" and self.estimates is not None:
-            self.estimates.add(self.core.robot, msg.tick, payload)  # type: ignore[attr-defined]
+            self.estimates.add(self.core.robot, msg.tick, payload)
         self.cpu.mark("publish")
         self.stats["sent"] += 1
         return len(payload)
 
-    def on_messages(self, msgs: list[tuple[str, object]]) -> None:
+    def on_messages(self, msgs: list[tuple[str, Message]]) -> None:
         """Gossip first (cheap), then the senses: all in order in lockstep; in real time every
-        sample is learnt but only the newest tick is estimated."""
-        senses = [m for c, m in msgs if c == "sense"]
+        sample is learnt but only the newest tick is estimated. (Each channel's inbox decodes its
+        one message type: the isinstance tests are the channel tests.)"""
+        senses = [m for _, m in msgs if isinstance(m, Sense)]
         if senses:
-            self.heal(min(m.tick for m in senses))  # type: ignore[attr-defined]
+            self.heal(min(m.tick for m in senses))
         self.cpu.mark(None)
-        for c, m in msgs:
-            if c == "gossip":
-                self.core.on_gossip(m)  # type: ignore[arg-type]
-            elif c == "map":
-                self.core.on_map(m)  # type: ignore[arg-type]
+        for _, m in msgs:
+            if isinstance(m, Gossip):
+                self.core.on_gossip(m)
+            elif isinstance(m, MapSummary):
+                self.core.on_map(m)
         self.cpu.mark("gossip_in")
         if not self.core.lockstep and len(senses) > 1:
-            senses.sort(key=lambda m: m.tick)  # type: ignore[attr-defined]
+            senses.sort(key=lambda m: m.tick)
             for old in senses[:-1]:
-                self.core.absorb(old)  # type: ignore[arg-type]
+                self.core.absorb(old)
             self.cpu.mark("sense")
             senses = senses[-1:]
         for m in senses:
-            self.on_sense(m)  # type: ignore[arg-type]
+            self.on_sense(m)
 
     def heal(self, first: int) -> None:
         """Senses come in tick order over a reliable link, so a gap before tick ``first`` (ticks
@@ -279,7 +280,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                 msgs += [("sense", m) for m in feed_take(feed, loop)]
             loop.cpu.mark("receive")
             world.ended |= any(c == "end" for c, _ in msgs)
-            loop.on_messages(msgs)  # type: ignore[arg-type]
+            loop.on_messages(msgs)
             loop.maybe_finish(live_agents, expected)
             if world.gave_up():
                 exit_code = 1
@@ -363,7 +364,7 @@ def resume(core: AgentCore, path: str | None) -> int:
 def fetch_senses(inbox: Inbox, session: object, keys: KeySpace, robot: str, since: int) -> list[Sense]:
     """The world's history of ``robot``'s senses from tick ``since`` on, validated as if live."""
     got = query_all(session, f"{keys.history(robot)}?since={since}")  # type: ignore[arg-type]
-    return [m for _, p in got if (m := inbox.validate(Raw("sense", keys.sense(robot), p))) is not None]  # type: ignore[misc]
+    return [m for _, p in got if isinstance(m := inbox.validate(Raw("sense", keys.sense(robot), p)), Sense)]
 
 
 def recover(core: AgentCore, inbox: Inbox, session: object, keys: KeySpace, robot: str) -> None:
@@ -371,5 +372,5 @@ def recover(core: AgentCore, inbox: Inbox, session: object, keys: KeySpace, robo
     learn them (the live subscription is already declared, so nothing falls between the two)."""
     senses = fetch_senses(inbox, session, keys, robot, core.tick + 1)
     for s in sorted(senses, key=lambda m: m.tick):
-        core.absorb(s, recovered=True)  # type: ignore[arg-type]
+        core.absorb(s, recovered=True)
     log.info("recovered %d samples from the world's history (now at tick %d)", core.recovered, core.tick)

@@ -16,6 +16,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from threadpoolctl import threadpool_limits
 
@@ -92,7 +93,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     inbox = Inbox(keys)
     book = CommandBook(p)
     lockstep = sc.clock == "lockstep"
-    stats = {"sent": 0, "deadline_misses": 0, "overruns": 0, "resends": 0,
+    stats: dict[str, Any] = {"sent": 0, "deadline_misses": 0, "overruns": 0, "resends": 0,
              "senses_dropped": 0, "ticks_completed": state.tick, "resumed_at_tick": resumed_at}
     with open_session(ep) as session:
         sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}

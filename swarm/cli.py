@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from swarm.errors import InputError, SwarmError
 from swarm.scenario import Scenario, load_scenario
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse's own errors are invalid input: exit 2
+    def error(self, message: str) -> NoReturn:  # argparse's own errors are invalid input: exit 2
         self.print_usage(sys.stderr)
         print(f"error: arguments: {message}", file=sys.stderr)
         raise SystemExit(2)

@@ -84,13 +84,13 @@ def evaluate(run: Path, sc: Scenario, exclude: frozenset[str] = frozenset()) -> 
                 if i == j or i not in start or (t, j) not in truth or i in exclude or j in exclude:
                     continue
                 triples += 1
-                r = est.get((t, i, j))
-                if r is None:
+                row = est.get((t, i, j))
+                if row is None:
                     continue
                 tx, ty = to_frame(start[i], truth[(t, j)][0], truth[(t, j)][1])
-                dx, dy = float(r["x"]) - tx, float(r["y"]) - ty
+                dx, dy = float(row["x"]) - tx, float(row["y"]) - ty
                 err = math.hypot(dx, dy)
-                rel_in.append(_inside95(dx, dy, r))
+                rel_in.append(_inside95(dx, dy, row))
                 errs.append(err)
                 per_obs[i].append(err)
                 if t >= final_from:

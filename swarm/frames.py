@@ -4,16 +4,21 @@ robot's start pose and its x axis along its start heading."""
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 Pose = tuple[float, float, float] | np.ndarray
 
 
-def wrap_angle(a: ArrayLike) -> np.ndarray | float:
+@overload
+def wrap_angle(a: float) -> float: ...
+@overload
+def wrap_angle(a: NDArray[np.float64]) -> NDArray[np.float64]: ...
+def wrap_angle(a: float | NDArray[np.float64]) -> float | NDArray[np.float64]:
     """Angle(s) in [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi  # type: ignore[operator]
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def to_frame(start: Pose, x: float, y: float) -> tuple[float, float]:

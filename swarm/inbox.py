@@ -118,16 +118,16 @@ class Inbox:
             msg = decode(raw.payload, kind)
             if key_kind is not None:
                 robot = self.keys.robot_of(raw.key, key_kind)
-                if msg.robot != robot:  # type: ignore[union-attr]
+                if msg.robot != robot:
                     raise MessageError(
-                        f"{raw.channel}.robot: expected {robot} (from key), got {msg.robot}"  # type: ignore[union-attr]
+                        f"{raw.channel}.robot: expected {robot} (from key), got {msg.robot}"
                     )
         except MessageError as exc:
             self.rejected[raw.channel] += 1
             self._warn.warning("rejected %s on %s: %s", raw.channel, raw.key, exc)
             return None
         if raw.channel in SOURCE_TRACKED:
-            self._check_source(msg.robot, raw.source)  # type: ignore[union-attr]
+            self._check_source(msg.robot, raw.source)
         return msg
 
     def _check_source(self, robot: str, source: bytes | None) -> None:

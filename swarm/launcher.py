@@ -32,7 +32,7 @@ from swarm.errors import DiskError, InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
 from swarm.frames import to_frame
 from swarm.keys import KeySpace
-from swarm.messages import Estimate, Truth, decode
+from swarm.messages import Estimate, M, Truth, decode
 from swarm.proc import Liveliness, process_usage, write_stats
 from swarm.scenario import Restart, Scenario
 from swarm.transport import Endpoints, as_tls, free_tcp_locator, open_session, resolve_port_zero
@@ -135,7 +135,7 @@ class Progress:
             self.err = e if math.isnan(self.err) else 0.9 * self.err + 0.1 * e
 
 
-def _decoded(sample: Any, kind: type[Truth] | type[Estimate]) -> Any:
+def _decoded(sample: Any, kind: type[M]) -> M | None:
     """The message, or None: the agents' inboxes count rejects; the progress bar just skips."""
     try:
         return decode(sample.payload.to_bytes(), kind)

@@ -142,16 +142,16 @@ def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, C
     ]
     counts = {}
     for selector, channel, live_key in asks:
-        msgs = []
+        msgs: list[Truth | Sense | Estimate] = []  # the history channels asked for above
         for key, payload in query_all(session, f"{selector}?since={since}"):  # type: ignore[arg-type]
             try:
                 raw = Raw(channel, live_key(key), payload)
             except MessageError:
                 inbox.rejected["history key"] += 1
                 continue
-            if (m := inbox.validate(raw)) is not None:
+            if isinstance(m := inbox.validate(raw), Truth | Sense | Estimate):
                 msgs.append(m)
-        for m in sorted(msgs, key=lambda m: m.tick):  # type: ignore[attr-defined]
+        for m in sorted(msgs, key=lambda m: m.tick):
             handlers[channel](m)
         counts[channel] = len(msgs)
     return counts
@@ -185,8 +185,9 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     inbox = Inbox(keys, maxsize=0)  # unbounded: a slow logger falls behind, it never drops
     rec = open_recording(str(out / opts.rrd_name), opts.recording_id or sc.recording_id, viewer_url=opts.viewer_url)
     recorder = Recorder(sc, out, rec, append=opts.append)
-    handlers = {"truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
-                "end": recorder.on_end}
+    handlers: dict[str, Callable[[Any], None]] = {
+        "truth": recorder.on_truth, "sense": recorder.on_sense, "estimate": recorder.on_estimate,
+        "end": recorder.on_end}
     world = WorldWatch(opts.world_timeout_s)
     recovered: dict[str, int] = {}
     last_msg = time.monotonic()
@@ -215,7 +216,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                         world.on_alive(up)
                 got = inbox.take_ready(PULL_BATCH)
                 for channel, msg in got:
-                    handlers[channel](msg)  # type: ignore[operator]
+                    handlers[channel](msg)
                 if recorder.gap_from is not None:
                     heal_gap(recorder, lambda since: recover(session, keys, inbox, handlers, since), recovered)
                 if got:

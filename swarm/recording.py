@@ -161,7 +161,7 @@ class SwarmView:
     def _draw(self, tick: int, estimates: list[object]) -> None:
         self.rec.set_time("tick", sequence=tick)
         truth = self.truth.get(tick, {})
-        ap_pts: dict[str, list[tuple[object, np.ndarray, np.ndarray]]] = {}
+        ap_pts: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}
         sees_pts, sees_own, sees_col, sees_obs = [], [], [], []
         e2_all: list[float] = []
         for m in estimates:

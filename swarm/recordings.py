@@ -23,7 +23,7 @@ import logging
 import math
 import re
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -193,7 +193,7 @@ def _read_file(path: Path, dt: float) -> tuple[list[Reading], list[str]]:
     return out, warnings
 
 
-def _new_row(with_compass: bool):  # type: ignore[no-untyped-def]  # a closure over the header
+def _new_row(with_compass: bool) -> Callable[[Sequence[str]], Reading]:  # a closure over the header
     def parse(row: Sequence[str]) -> Reading:
         t, x, y, th, rssi = _finite(row, (0, 2, 3, 4, 6))
         robot, ap = row[1].strip(), row[5].strip()
@@ -208,7 +208,7 @@ def _new_row(with_compass: bool):  # type: ignore[no-untyped-def]  # a closure o
     return parse
 
 
-def _old_row(robot: str, dt: float):  # type: ignore[no-untyped-def]
+def _old_row(robot: str, dt: float) -> Callable[[Sequence[str]], Reading]:
     def parse(row: Sequence[str]) -> Reading:
         seq, x, y, rssi = _finite(row, (0, 1, 2, 3))
         _check_rssi(rssi)

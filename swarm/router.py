@@ -20,7 +20,7 @@ def main(sc: Scenario, ep: Endpoints, stats_file: str | None = None) -> int:
     keys = KeySpace(sc.ns_name)
     # a secure run: this router is where access control is enforced (swarm.acl)
     ros2 = (sc.ros2.domain_id, sc.ros2_namespace) if sc.ros2.enabled else None
-    extra = {}
+    extra: dict[str, object] = {}
     if ep.tls is not None:
         revoked = frozenset(revoked_names(ep.tls.ca.parent))
         if revoked:

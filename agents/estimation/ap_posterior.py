@@ -242,21 +242,6 @@ class Level:
 
 
 @dataclass(frozen=True)
-class Evidence:
-    """Level 1 of a fit (the whole prior box, before any window): enough to score another
-    ``(d0, eta)`` prior against the same samples, ``log p(y | prior)`` with ``c`` marginalised
-    over the box (robust fusion: a peer's channel summary is judged against this robot's data)."""
-
-    cand: _Candidates
-    st: _Stats
-    log_prior_c: Array  # log density of each candidate c plus the log of its cell area
-
-    def log_evidence(self, prior: Gaussian2) -> float:
-        logp, _, _ = _weights_given_c(self.cand, self.st, prior)
-        return float(logsumexp(logp + self.log_prior_c))
-
-
-@dataclass(frozen=True)
 class ApPosterior:
     """The AP posterior in the robot's own frame, and what the samples say about the channel."""
 
@@ -269,7 +254,6 @@ class ApPosterior:
     mode: Array  # the best grid point of the finest level (MAP of the log-distance model)
     levels: tuple[Level, ...] = field(default=())
     discrepancy: Array | None = None  # the model-discrepancy covariance included in ``cov`` (m^2)
-    evidence: Evidence | None = None  # the box-wide level, to score other channel priors
 
     @property
     def var(self) -> float:
@@ -342,8 +326,6 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         logp, b_mean, b_cov = _weights_given_c(cand, st, prior)
         logw = logp + box.log_density(C)
         log_area = float(np.log(cell[0] * cell[1]))
-        if k == 0:
-            level1 = Evidence(cand, st, box.log_density(C) + log_area)
         # in log space: an evidence of 300 samples is far below the smallest double
         log_z = float(np.logaddexp(log_outside, logsumexp(logw) + log_area)) \
             if np.isfinite(logw).any() else -np.inf
@@ -379,4 +361,4 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         cov = p1 * (post.cov + np.outer(d1, d1)) + (1 - p1) * (flat.cov + np.outer(d0, d0))
         post = Gaussian2(m, 0.5 * (cov + cov.T))
     return ApPosterior(post.mean, post.cov, beta, own, p1, float(log_z), C[int(np.argmax(logw))].copy(),
-                       tuple(trace), evidence=level1)
+                       tuple(trace))

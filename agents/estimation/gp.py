@@ -257,7 +257,7 @@ class GaussianProcess:
     def _refactor(self) -> None:
         K = self._k(self.X, self.X)
         K[np.diag_indices(self.n)] += self.hyper.noise_var + JITTER
-        self._L = np.linalg.cholesky(K)
+        self._L = np.linalg.cholesky(K).astype(np.float64, copy=False)
         self._alpha = cho_solve((self._L, True), self._resid())
 
     def set_data(self, X: Array, y: Array) -> None:

@@ -52,6 +52,12 @@ def _axes(center: Array, half: float, n: int) -> tuple[Array, Array]:
             np.linspace(center[1] - half, center[1] + half, n))
 
 
+def _argmax2(mu: Array) -> tuple[int, int]:
+    """Row and column of a grid's maximum."""
+    iy, ix = np.unravel_index(int(np.argmax(mu)), mu.shape)
+    return int(iy), int(ix)
+
+
 def _positional_sigma(mu: Array, iy: int, ix: int, h: float, post_std: float,
                       fallback: float) -> float:
     """Radius (m) around a grid argmax where the mean stays within ``post_std`` of the peak."""
@@ -82,7 +88,7 @@ def hgp_search(gp: GaussianProcess, center: Array | tuple[float, float],
             half = max(min(sigma, half), (n - 1) * r / 2.0)
         xs, ys = _axes(c, half, n)
         mu = gp.mean_grid(xs, ys)
-        iy, ix = np.unravel_index(int(np.argmax(mu)), mu.shape)
+        iy, ix = _argmax2(mu)
         arg = np.array([xs[ix], ys[iy]])
         value = float(mu[iy, ix])
         h = xs[1] - xs[0]
@@ -102,7 +108,7 @@ def grid_search(gp: GaussianProcess, center: Array | tuple[float, float], half: 
     n = round(2 * half / resolution) + 1
     xs, ys = _axes(c, half, n)
     mu = gp.mean_grid(xs, ys)
-    iy, ix = np.unravel_index(np.argmax(mu), mu.shape)
+    iy, ix = _argmax2(mu)
     arg = np.array([xs[ix], ys[iy]])
     post_std = float(np.sqrt(gp.var_at(arg[None, :])[0]))
     h = xs[1] - xs[0]

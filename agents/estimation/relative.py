@@ -19,6 +19,7 @@ value (never below 1): consistent estimates keep the product, inconsistent ones 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,12 +49,13 @@ def drot(phi: float | Array) -> Array:
     c, s = np.cos(phi), np.sin(phi)
     return np.stack([np.stack([-s, -c], -1), np.stack([c, -s], -1)], -2)
 
+Cov2 = Array | tuple[tuple[float, float], tuple[float, float]]  # a 2x2 covariance, array or nested tuple
 
 @dataclass(frozen=True)
 class FrameView:
     """What one robot knows of itself: AP estimates (own frame, var in m^2), pose, frame heading."""
 
-    ap: dict[str, tuple[tuple[float, float], Array]]  # ap id -> ((x, y), 2x2 covariance, m^2)
+    ap: dict[str, tuple[tuple[float, float], Cov2]]  # ap id -> ((x, y), 2x2 covariance, m^2)
     position: tuple[float, float]
     frame_heading: float
     heading_var: float = 0.0
@@ -106,7 +108,7 @@ def fuse(estimates: list[tuple[Array, Array]]) -> tuple[Array, Array]:
     return p, 0.5 * (P + np.swapaxes(P, -1, -2))
 
 
-def birge_ratio(p: Array, infos: list[Array], estimates: list[tuple[Array, Array]]) -> Array:
+def birge_ratio(p: Array, infos: list[NDArray[np.floating[Any]]], estimates: list[tuple[Array, Array]]) -> Array:
     """``max(1, chi^2 / dof)`` of the estimates about their fused value ``p`` (``dof = 2 (n - 1)``)."""
     chi2 = sum(np.einsum("...i,...ij,...j->...", q - p, Si, q - p)
                for Si, (q, _) in zip(infos, estimates, strict=True))
@@ -131,7 +133,8 @@ def locate_neighbors(me: FrameView, peers: dict[str, FrameView]) -> dict[str, Re
             a_i, S_i = me.ap[ap]
             a_j = np.array([peers[r].ap[ap][0] for r in rids], float)
             S_j = np.array([peers[r].ap[ap][1] for r in rids], float)
-            per_ap.append(relative_position(np.asarray(a_i, float), S_i, a_j, S_j, pos, me.frame_heading, psi, hv))
+            per_ap.append(relative_position(np.asarray(a_i, float), np.asarray(S_i, float), a_j, S_j, pos,
+                                            me.frame_heading, psi, hv))
         p, S = fuse(per_ap)
         for k, rid in enumerate(rids):
             out[rid] = RelativeFix((float(p[k, 0]), float(p[k, 1])),

@@ -62,7 +62,7 @@ class SampleSet:
         self.nn = np.append(self.nn, k)
         self.X = np.vstack([self.X, x])
 
-    def _refresh(self, idx: Array) -> None:
+    def _refresh(self, idx: NDArray[np.intp]) -> None:
         """Recompute the nearest neighbour of the samples ``idx``."""
         for i in idx:
             d = _d2(self.X, self.X[i])

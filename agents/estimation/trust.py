@@ -8,11 +8,10 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
   :data:`CHANNEL_FLOOR` (radios differ by a d0 offset, :data:`agents.estimation.channel.OFFSET_STD`,
   and a fit's covariance ignores model discrepancy). The worst outlier is removed and the rest
   judged again, so one liar cannot drag the consensus onto an honest peer.
-* **channel summaries against this robot's own samples** (:func:`refused_by_own_data`): a summary
-  must not make this robot's own readings much less likely than the prior without it
-  (``log p(y | prior)``, the AP position marginalised over the whole box): a d0 20 dB off predicts
-  readings 20 dB louder than this robot heard wherever the AP may be, which it can judge from its
-  first samples on, before the other peers' summaries are sharp enough to.
+* **channel summary against the peer's own map** (:func:`map_level`, :func:`level_contradicts`):
+  the d0 a peer gossips must match the level its own map summary implies at its own AP claim (one
+  radio, one set of readings: no radio offset between them); a d0 20 dB off is caught from the
+  first summary on, before the other peers' summaries are sharp enough to judge it.
 * **AP claim against the peer's own map** (:func:`map_misfit`): a peer's map summary (mean RSSI
   per cell, its frame) must be explained by its own AP estimate through the log-distance law about
   as well as every robot's map is by its own estimate; a robot that claims an AP metres from where
@@ -23,11 +22,9 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from agents.estimation.ap_posterior import BASE_PRIOR, Array, Gaussian2
+from agents.estimation.ap_posterior import Array, Gaussian2
 from agents.estimation.channel import fused_prior
 
 CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom: counted against a peer
@@ -37,13 +34,6 @@ CHI2_2_99 = 9.210  # 99 %: dropped from this prior (a wrong summary costs more t
 CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
 REST_MAX_D0_VAR = 4.0**2  # dB^2: the others must know d0 this well to judge a summary
 UNJUDGED_INFLATE = 4.0  # an unjudged summary's covariance is taken this many times wider
-# A summary is dropped from this fit when this robot's own samples are better explained without it
-# by more than OWN_DATA_NATS: the MAP choice of a prior mixing "the summary holds" with "it does
-# not" at odds of e^3 (about 5 % prior probability that a peer's summary is wrong). Honest peers
-# cost < 1 nat in the simulated scenarios; a 20 dB d0 lie 1-7 nats early on (the AP position can
-# move to absorb part of it), where no other peer can judge it yet.
-OWN_DATA_NATS = 3.0
-OWN_DATA_NAME_NATS = 10.0  # ... and counted against the peer beyond this (odds e^10)
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
@@ -89,28 +79,6 @@ def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2],
 
 def _informative(sources: list[Gaussian2]) -> bool:
     return bool(sources) and float(fused_prior(sources).cov[0, 0]) <= REST_MAX_D0_VAR
-
-
-def refused_by_own_data(score: Callable[[Gaussian2], float], peers: dict[str, Gaussian2],
-                        nats: float = OWN_DATA_NATS) -> dict[str, float]:
-    """The peers whose summaries this robot's own samples refuse, with the log evidence each cost:
-    ``score(prior)`` is ``log p(y | prior)`` of its samples (:class:`~agents.estimation.ap_posterior.
-    Evidence`); a summary is refused when the prior fused without it explains the samples better by
-    more than ``nats``. The worst is removed first and the rest judged again."""
-    kept, refused = dict(peers), {}
-
-    def fused(group: list[Gaussian2]) -> Gaussian2:
-        return fused_prior(group) if group else BASE_PRIOR
-
-    while kept:
-        full = score(fused(list(kept.values())))
-        cost = {rid: score(fused([g for r, g in kept.items() if r != rid])) - full for rid in kept}
-        worst = max(cost, key=lambda r: cost[r])
-        if cost[worst] <= nats:
-            break
-        refused[worst] = cost[worst]
-        del kept[worst]
-    return refused
 
 
 def _levels(P: Array, m: Array, n: Array, ap: Array, eta: float) -> tuple[Array, Array] | None:

@@ -155,11 +155,11 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
             raise InputError(f"--ticks: expected an integer >= 2, got {ticks}")
         # one folder per (scenarios, ticks): two accuracy runs never overwrite each other's table
         tag = (exp if exp == "relative" else f"{exp}-{'+'.join(names)}") + (f"-t{ticks}" if ticks else "")
-        chosen = {v.strip() for v in variants.split(",")} | {"ours"}
+        wanted = {v.strip() for v in variants.split(",")} | {"ours"}
         known = {label.split()[0] for label in bench_runs.ACCURACY_VARIANTS}
-        if chosen - known:
-            raise InputError(f"--variants: expected names from {sorted(known)}, got {sorted(chosen - known)}")
-        res = bench_runs.accuracy(out / tag, seeds, names, ticks, chosen)
+        if wanted - known:
+            raise InputError(f"--variants: expected names from {sorted(known)}, got {sorted(wanted - known)}")
+        res = bench_runs.accuracy(out / tag, seeds, names, ticks, wanted)
         rep.report_accuracy(res, out / tag, _header(exp, seeds, (
             " Each trial is one in-process lockstep run (`swarm.experiments.offline`, the same estimates "
             "as `swarm run`, tested) with `--set seed=S ticks=T agent.gp.mean=M`; the oracle is told the "

@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -96,7 +97,7 @@ def evaluate_path(path: Path, mean: str, seed: int, res: tuple[float, ...] = LEV
         "Gradient": lambda: gradient_ascent(gp, robot),
     }
     for levels in range(1, len(LEVEL_RES) + 1):
-        methods[f"HGP-L{levels}"] = lambda k=levels: hgp_search(gp, center, LEVEL_RES[:k], grid)
+        methods[f"HGP-L{levels}"] = partial(hgp_search, gp, center, LEVEL_RES[:levels], grid)
     out = {}
     for name, fn in methods.items():
         fn()  # warm caches: time the steady state, as an agent runs it every tick

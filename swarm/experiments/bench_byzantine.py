@@ -65,17 +65,23 @@ def run(out: Path, seeds: list[int], jobs: int = 2) -> dict[str, list[dict[str, 
 
 
 def _pooled(recs: list[dict[str, object]]) -> float:
-    return math.sqrt(sum(float(r["honest_rmse_m"]) ** 2 for r in recs) / len(recs))  # type: ignore[arg-type]
+    return math.sqrt(sum(_rmse(r) ** 2 for r in recs) / len(recs))
+
+
+def _rmse(rec: dict[str, object]) -> float:
+    v = rec["honest_rmse_m"]
+    assert isinstance(v, float)
+    return v
 
 
 def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> None:
-    clean = {r["seed"]: float(r["honest_rmse_m"]) for r in res["clean"]}  # type: ignore[arg-type]
-    ref = {r["seed"]: float(r["honest_rmse_m"]) for r in res[HONEST[1]]}  # type: ignore[arg-type]
+    clean = {r["seed"]: _rmse(r) for r in res["clean"]}
+    ref = {r["seed"]: _rmse(r) for r in res[HONEST[1]]}
     # r4 shared a channel summary at all only where withholding it changes the honest estimates
     shared = {seed for seed in clean if ref[seed] != clean[seed]}
     rows = []
     for lie, recs in res.items():
-        rmse = {r["seed"]: float(r["honest_rmse_m"]) for r in recs}  # type: ignore[arg-type]
+        rmse = {r["seed"]: _rmse(r) for r in recs}
         ratios = [rmse[s] / clean[s] for s in rmse]
         honest = lie in HONEST
         named = sum(r["suspect_peers"] == ([] if honest else [LIAR]) for r in recs)

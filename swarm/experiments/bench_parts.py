@@ -87,38 +87,47 @@ def _peers(gossip: list[Gossip], n: int) -> list[bytes]:
     return out
 
 
+def _parts_row(base: AgentCore, sense: Sense, gossip: list[Gossip], n: int, repeat: int) -> dict[str, float]:
+    """CPU ms of each part of one agent-tick with ``n - 1`` peers, each on a fresh copy of ``base``."""
+    raws = _peers(gossip, n)
+    decoded = [decode(r, Gossip) for r in raws]
+    box: dict[str, AgentCore] = {}
+
+    def fresh() -> None:
+        box["c"] = _copy(base)
+
+    def ready() -> None:
+        fresh()
+        box["c"].on_sense(sense)
+        for g in decoded:
+            box["c"].on_gossip(g.model_copy(update={"tick": sense.tick, "seq": g.seq + 1}))
+
+    def gossip_in() -> None:
+        for g in decoded:
+            box["c"].on_gossip(g.model_copy(update={"seq": g.seq + 1}))
+
+    row = {
+        "sense_ms": _cpu_ms(lambda: box["c"].on_sense(sense), fresh, repeat),
+        "decode_ms": _cpu_ms(lambda: [decode(r, Gossip) for r in raws], None, repeat),
+        "gossip_in_ms": _cpu_ms(gossip_in, fresh, repeat),
+        "finish_ms": _cpu_ms(lambda: box["c"].finish(sense.tick), ready, repeat),
+    }
+    ready()
+    est, cmd = box["c"].finish(sense.tick)
+    sent = box["c"]._gossip
+    assert sent is not None  # on_sense made it
+    row["encode_ms"] = _cpu_ms(lambda: (encode(sent), encode(est), encode(cmd)), None, repeat)
+    row["cycle_ms"] = sum(row[p] for p in PARTS)
+    return row
+
+
 def bench_parts(samples: int = 300, repeat: int = 15, peers: tuple[int, ...] = PEERS) -> dict[str, dict[str, float]]:
     with threadpool_limits(1):
         base, sense, gossip = _state(samples)
         base.estimator._schedule = lambda: None  # type: ignore[method-assign]  # refits timed apart
         out: dict[str, dict[str, float]] = {}
         for n in peers:
-            raws = _peers(gossip, n)
-            decoded = [decode(r, Gossip) for r in raws]
-            box: dict[str, AgentCore] = {}
-
-            def fresh(box: dict[str, AgentCore] = box) -> None:
-                box["c"] = _copy(base)
-
-            def ready(box: dict[str, AgentCore] = box, decoded: list[Gossip] = decoded) -> None:
-                fresh()
-                box["c"].on_sense(sense)
-                for g in decoded:
-                    box["c"].on_gossip(g.model_copy(update={"tick": sense.tick, "seq": g.seq + 1}))
-
-            row = {
-                "sense_ms": _cpu_ms(lambda box=box: box["c"].on_sense(sense), fresh, repeat),
-                "decode_ms": _cpu_ms(lambda raws=raws: [decode(r, Gossip) for r in raws], None, repeat),
-                "gossip_in_ms": _cpu_ms(lambda box=box, d=decoded: [box["c"].on_gossip(
-                    g.model_copy(update={"seq": g.seq + 1})) for g in d], fresh, repeat),
-                "finish_ms": _cpu_ms(lambda box=box: box["c"].finish(sense.tick), ready, repeat),
-            }
-            ready()
-            est, cmd = box["c"].finish(sense.tick)
-            row["encode_ms"] = _cpu_ms(lambda est=est, cmd=cmd, box=box: (
-                encode(box["c"]._gossip), encode(est), encode(cmd)), None, repeat)  # type: ignore[arg-type]
-            row["cycle_ms"] = sum(row[p] for p in PARTS)
-            out[f"N{n}"] = row
+            out[f"N{n}"] = _parts_row(base, sense, gossip, n, repeat)
         refit = _refit_ms(base, max(3, repeat // 3))
         every = base.estimator.cfg.posterior_every
         for row in out.values():

@@ -27,6 +27,7 @@ import numpy as np
 
 from agents.estimation.gp import GaussianProcess
 from agents.estimation.hgp import grid_search, hgp_search
+from agents.estimation.mean import MeanName
 from swarm.errors import ProcessFailure
 from swarm.scenario import Scenario, load_scenario
 
@@ -182,7 +183,9 @@ def dense_vs_hgp_ms(run: Path, sc: Scenario, repeat: int = 3) -> tuple[float, fl
             if r["robot"] == "r0":
                 X.append((float(r["odom_x"]), float(r["odom_y"])))
                 y.append(float(r["rssi"]))
-    gp = GaussianProcess(sc.agent.gp.kernel, sc.agent.gp.mean, len(y)).fit(
+    # the bayes estimator searches no GP field: time the HGP on the path-loss GP's field instead
+    mean: MeanName = "path_loss" if sc.agent.gp.mean == "bayes" else sc.agent.gp.mean
+    gp = GaussianProcess(sc.agent.gp.kernel, mean, len(y)).fit(
         np.array(X), np.array(y), rng=np.random.default_rng(sc.seed))
     c = gp.mean_fn.source if gp.mean_fn.source is not None else np.array(X[-1])
     res = tuple(sc.agent.hgp.resolutions)

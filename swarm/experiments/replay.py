@@ -92,12 +92,12 @@ def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
     aligned = next(iter(cores.values())).sc.agent.alignment.enabled
     for i, me in views.items():
         peers = {j: v for j, v in views.items() if j != i}
-        fixes = locate_neighbors(me, peers) if me.ap else {}
+        rel = locate_neighbors(me, peers) if me.ap else {}
         if aligned:
-            fixes = {j: _aligned(f, maps[i], maps[j], rot(headings[j] - headings[i])) for j, f in fixes.items()}
+            rel = {j: _aligned(f, maps[i], maps[j], rot(headings[j] - headings[i])) for j, f in rel.items()}
         relative[i] = {j: {"x": f.position[0], "y": f.position[1],
                            "cov": [f.cov[0][0], f.cov[0][1], f.cov[1][1]]}
-                       for j, f in sorted(fixes.items()) if finite_fix(f)}
+                       for j, f in sorted(rel.items()) if finite_fix(f)}
     return ReplayResult(robots, relative)
 
 

@@ -15,7 +15,7 @@ import heapq
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -25,7 +25,7 @@ from swarm.ros2 import wire
 from swarm.ros2.names import Topics, odom_frame
 from swarm.scenario import load_scenario
 
-BAG_VERSION = 9
+BAG_VERSION: Literal[9] = 9
 TF_TOPIC, TF_STATIC_TOPIC = "/tf", "/tf_static"
 Message = tuple[int, str, str, Any]
 
@@ -60,7 +60,8 @@ def _estimates(run: Path, name: str, dt: float, topic: Callable[[dict[str, str]]
 
 def _tf(run: Path, dt: float) -> Iterator[Message]:
     """``truth.csv`` (in tick order) as one TFMessage per tick."""
-    tick, robots = None, {}
+    tick: str | None = None
+    robots: dict[str, tuple[float, float, float]] = {}
     for r in [*_rows(run / "truth.csv"), None]:
         if r is None or (tick is not None and r["tick"] != tick):
             if tick is not None:
