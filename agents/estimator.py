@@ -35,7 +35,7 @@ from agents.estimation.kernels import KernelName, kernel
 from agents.estimation.samples import SampleSet
 from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
 from swarm.messages import sym2
-from swarm.scenario import DEFAULT_RESOLUTIONS, HyperPriorConfig, LogNormalConfig
+from swarm.scenario import DEFAULT_RESOLUTIONS, AgentConfig, Arena, HyperPriorConfig, LogNormalConfig
 
 Array = NDArray[np.float64]
 EstimatorMean = Literal["bayes", "path_loss", "constant"]
@@ -146,11 +146,11 @@ class EstimatorConfig:
     hyper_prior: HyperPrior | None = None  # bayes: hyperprior of the residual kernel
 
     @staticmethod
-    def from_scenario(agent: object, arena: object | None = None) -> EstimatorConfig:
-        gp, hgp = agent.gp, agent.hgp  # type: ignore[attr-defined]
-        half = (arena.width, arena.height) if arena is not None else EstimatorConfig.box_half  # type: ignore[attr-defined]
+    def from_scenario(agent: AgentConfig, arena: Arena | None = None) -> EstimatorConfig:
+        gp, hgp = agent.gp, agent.hgp
+        half = (arena.width, arena.height) if arena is not None else EstimatorConfig.box_half
         return EstimatorConfig(gp.kernel, gp.mean, gp.max_samples, gp.retrain_every,
-                               agent.warmup_samples, tuple(hgp.resolutions), hgp.grid,  # type: ignore[attr-defined]
+                               agent.warmup_samples, tuple(hgp.resolutions), hgp.grid,
                                apply_lag=max(1, gp.retrain_every - 1), box_half=half,
                                hyper_prior=_hyper_prior(gp.hyperprior))
 

@@ -361,13 +361,13 @@ def resume(core: AgentCore, path: str | None) -> int:
     return len(ckpt.senses)
 
 
-def fetch_senses(inbox: Inbox, session: object, keys: KeySpace, robot: str, since: int) -> list[Sense]:
+def fetch_senses(inbox: Inbox, session: zenoh.Session, keys: KeySpace, robot: str, since: int) -> list[Sense]:
     """The world's history of ``robot``'s senses from tick ``since`` on, validated as if live."""
-    got = query_all(session, f"{keys.history(robot)}?since={since}")  # type: ignore[arg-type]
+    got = query_all(session, f"{keys.history(robot)}?since={since}")
     return [m for _, p in got if isinstance(m := inbox.validate(Raw("sense", keys.sense(robot), p)), Sense)]
 
 
-def recover(core: AgentCore, inbox: Inbox, session: object, keys: KeySpace, robot: str) -> None:
+def recover(core: AgentCore, inbox: Inbox, session: zenoh.Session, keys: KeySpace, robot: str) -> None:
     """Fetch from the world's history the senses published after the checkpoint's last tick and
     learn them (the live subscription is already declared, so nothing falls between the two)."""
     senses = fetch_senses(inbox, session, keys, robot, core.tick + 1)

@@ -28,7 +28,7 @@ from swarm.certs import revoked_robots
 from swarm.history import TRUTH, History, sense_history, truth_history
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
-from swarm.messages import End, encode
+from swarm.messages import Cmd, End, encode
 from swarm.proc import Liveliness, install_stop_handlers, process_usage, write_stats
 from swarm.scenario import Scenario
 from swarm.status import serve
@@ -169,7 +169,8 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                         last_send = now
                     got = inbox.take_ready(CMD_BATCH)
                     for _, cmd in got:
-                        book.offer(cmd, lockstep=True)  # type: ignore[arg-type]
+                        if isinstance(cmd, Cmd):  # the inbox holds only the command channel
+                            book.offer(cmd, lockstep=True)
                     if not got:
                         stop.wait(LOCKSTEP_POLL_S)
             else:
@@ -180,7 +181,8 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                         break
                     stop.wait(min(remaining, REALTIME_POLL_S))
                 for _, cmd in inbox.take_ready(CMD_BATCH):  # the newest command of each robot wins
-                    book.offer(cmd, lockstep=False)  # type: ignore[arg-type]
+                    if isinstance(cmd, Cmd):
+                        book.offer(cmd, lockstep=False)
                 if time.monotonic() - next_t > period:
                     stats["overruns"] += 1
                     next_t = time.monotonic()

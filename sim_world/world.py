@@ -7,7 +7,7 @@ per tick ``truth(state)``, ``senses(state)`` (faults applied) and ``step(state, 
 
 from __future__ import annotations
 
-from sim_world.core import WorldParams, WorldState, initial_state, step
+from sim_world.core import Array, WorldParams, WorldState, initial_state, step
 from sim_world.recorded import RecordedWorld, recorded_truth
 from sim_world.wire import sense_messages, truth_message
 from swarm.faults import delivered_senses
@@ -44,7 +44,8 @@ class World:
         expected = len(self.recorded.senses(tick)) if self.recorded is not None else len(self.p.robot_ids)
         return expected - published
 
-    def step(self, s: WorldState, cmds: object) -> WorldState:
+    def step(self, s: WorldState, cmds: Array) -> WorldState:
+        """The next state under ``cmds`` ((N, 2) linear and angular speed per robot)."""
         if self.recorded is not None:
             return self.recorded.state(min(s.tick + 1, self.sc.ticks - 1))  # nobody steers a recording
-        return step(s, cmds, self.p)  # type: ignore[arg-type]
+        return step(s, cmds, self.p)

@@ -16,8 +16,13 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from swarm.errors import InputError
+
+if TYPE_CHECKING:  # cryptography is imported where used: it costs start-up time
+    from cryptography import x509
+    from cryptography.hazmat.primitives.asymmetric import rsa
 
 CERT_ROLES = ("world", "agent", "logger", "router", "monitor")
 NODE_IDS = {"world": "w0", "logger": "l0", "router": "z0", "monitor": "m0"}  # the one node of each role
@@ -51,10 +56,22 @@ def _refuse_overwrite(paths: list[Path], force: bool) -> None:
         raise InputError(f"certs: expected new files (or --force), got existing {', '.join(existing)}")
 
 
-def _write_key(path: Path, key: object) -> None:
+def _ca_key(folder: Path) -> rsa.RSAPrivateKey:
+    """The CA's private key (``swarm certs init`` makes an RSA one)."""
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric import rsa
+
+    key = serialization.load_pem_private_key((folder / "ca.key").read_bytes(), password=None)
+    if not isinstance(key, rsa.RSAPrivateKey):
+        raise InputError(f"{folder / 'ca.key'}: expected the RSA key `swarm certs init` makes, "
+                         f"got {type(key).__name__}")
+    return key
+
+
+def _write_key(path: Path, key: rsa.RSAPrivateKey) -> None:
     from cryptography.hazmat.primitives import serialization
 
-    pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,  # type: ignore[attr-defined]
+    pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                             serialization.NoEncryption())
     path.unlink(missing_ok=True)
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)  # never readable by others
@@ -62,10 +79,10 @@ def _write_key(path: Path, key: object) -> None:
         f.write(pem)
 
 
-def _write_cert(path: Path, cert: object) -> None:
+def _write_cert(path: Path, cert: x509.Certificate) -> None:
     from cryptography.hazmat.primitives import serialization
 
-    path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))  # type: ignore[attr-defined]
+    path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
 
 
 def init_ca(folder: Path, name: str = "swarm", force: bool = False) -> NodeFiles:
@@ -97,7 +114,7 @@ def init_ca(folder: Path, name: str = "swarm", force: bool = False) -> NodeFiles
 def issue(folder: Path, role: str, ident: str, hosts: tuple[str, ...] = (), force: bool = False) -> NodeFiles:
     """A certificate for node ``<role>-<ident>`` signed by the CA in ``folder``."""
     from cryptography import x509
-    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.asymmetric import rsa
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
@@ -109,7 +126,7 @@ def issue(folder: Path, role: str, ident: str, hosts: tuple[str, ...] = (), forc
         raise InputError(f"DIR: expected a CA made by `swarm certs init`, got {str(folder)!r} without ca.crt/ca.key")
     files = node_files(folder, role, ident)
     _refuse_overwrite([files.cert, files.key], force)
-    ca_key = serialization.load_pem_private_key((folder / "ca.key").read_bytes(), password=None)
+    ca_key = _ca_key(folder)
     ca = x509.load_pem_x509_certificate((folder / "ca.crt").read_bytes())
     key = rsa.generate_private_key(public_exponent=65537, key_size=KEY_BITS)
     names: list[x509.GeneralName] = []
@@ -127,7 +144,7 @@ def issue(folder: Path, role: str, ident: str, hosts: tuple[str, ...] = (), forc
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
                            critical=False)
-            .sign(ca_key, hashes.SHA256()))  # type: ignore[arg-type]
+            .sign(ca_key, hashes.SHA256()))
     _write_key(files.key, key)
     _write_cert(files.cert, cert)
     return files
@@ -159,14 +176,14 @@ def revoke(folder: Path, role: str, ident: str) -> list[dict[str, str]]:
     if not any(e["serial"] == f"{cert.serial_number:x}" for e in entries):
         entries.append({"common_name": common_name(role, ident), "serial": f"{cert.serial_number:x}",
                         "revoked_at": now.isoformat(timespec="seconds")})
-    ca_key = serialization.load_pem_private_key((folder / "ca.key").read_bytes(), password=None)
+    ca_key = _ca_key(folder)
     ca = x509.load_pem_x509_certificate((folder / "ca.crt").read_bytes())
     crl = (x509.CertificateRevocationListBuilder().issuer_name(ca.subject).last_update(now)
            .next_update(now + dt.timedelta(days=CRL_DAYS)))
     for e in entries:
         crl = crl.add_revoked_certificate(x509.RevokedCertificateBuilder().serial_number(int(e["serial"], 16))
                                           .revocation_date(dt.datetime.fromisoformat(e["revoked_at"])).build())
-    signed = crl.sign(ca_key, hashes.SHA256())  # type: ignore[arg-type]
+    signed = crl.sign(ca_key, hashes.SHA256())
     (folder / CRL_FILE).write_bytes(signed.public_bytes(serialization.Encoding.PEM))
     path.write_text(json.dumps(entries, indent=1) + "\n")
     return entries

@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rerun as rr
@@ -40,6 +40,9 @@ from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 from swarm.status import serve
 from swarm.transport import Endpoints, declare_pulled, open_session, query_all
+
+if TYPE_CHECKING:
+    import zenoh
 
 log = logging.getLogger("logger")
 LOGGER_NICE = 10
@@ -130,7 +133,7 @@ class Recorder:
         self.csv.close()
 
 
-def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, Callable[[Any], None]],
+def recover(session: zenoh.Session, keys: KeySpace, inbox: Inbox, handlers: dict[str, Callable[[Any], None]],
             since: int = 0) -> dict[str, int]:
     """Record everything the histories still hold from tick ``since`` on (a restarted logger: all
     of it), validated as if it came live (the reply's key names the robot, checked against the
@@ -143,7 +146,7 @@ def recover(session: object, keys: KeySpace, inbox: Inbox, handlers: dict[str, C
     counts = {}
     for selector, channel, live_key in asks:
         msgs: list[Truth | Sense | Estimate] = []  # the history channels asked for above
-        for key, payload in query_all(session, f"{selector}?since={since}"):  # type: ignore[arg-type]
+        for key, payload in query_all(session, f"{selector}?since={since}"):
             try:
                 raw = Raw(channel, live_key(key), payload)
             except MessageError:

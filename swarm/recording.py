@@ -19,6 +19,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from swarm.frames import frame_to_world
+from swarm.messages import Estimate
 
 COLORS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
           (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128)]
@@ -114,7 +115,7 @@ class SwarmView:
         self.colors = np.array([color(int(r[1:])) for r in robots], dtype=np.uint8)
         self.start: dict[str, np.ndarray] = {}
         self.truth: dict[int, dict[str, tuple[float, float]]] = {}
-        self.pending: dict[int, list[object]] = {}  # vis tick -> estimates of that tick
+        self.pending: dict[int, list[Estimate]] = {}  # vis tick -> estimates of that tick
         self.paths: dict[str, list[tuple[float, float]]] = {r: [] for r in robots}
         self.series: dict[str, tuple[list[int], list[float]]] = {}
         self.drawn_before = 0
@@ -141,9 +142,8 @@ class SwarmView:
                                                                    colors=self.colors))
         self.flush(before=tick - FLUSH_LAG_TICKS)
 
-    def on_estimate(self, m: object) -> None:
-        """``m``: a :class:`swarm.messages.Estimate`."""
-        tick, robot, timing = m.tick, m.robot, m.timing  # type: ignore[attr-defined]
+    def on_estimate(self, m: Estimate) -> None:
+        tick, robot, timing = m.tick, m.robot, m.timing
         self._scalar(f"timing/hgp_ms/{robot}", tick, timing.hgp_ms)
         self._scalar(f"timing/cycle_ms/{robot}", tick, timing.cycle_ms)
         if tick % self.every == 0 and tick >= self.drawn_before:
@@ -158,30 +158,30 @@ class SwarmView:
         for t in [t for t in self.truth if before is not None and t < before - FLUSH_LAG_TICKS]:
             del self.truth[t]
 
-    def _draw(self, tick: int, estimates: list[object]) -> None:
+    def _draw(self, tick: int, estimates: list[Estimate]) -> None:
         self.rec.set_time("tick", sequence=tick)
         truth = self.truth.get(tick, {})
         ap_pts: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}
         sees_pts, sees_own, sees_col, sees_obs = [], [], [], []
         e2_all: list[float] = []
         for m in estimates:
-            rid = m.robot  # type: ignore[attr-defined]
+            rid = m.robot
             start = self.start.get(rid)
             if start is None:
                 continue
-            for ap, e in m.ap.items():  # type: ignore[attr-defined]
+            for ap, e in m.ap.items():
                 ap_pts.setdefault(ap, []).append((rid, np.array([e.x, e.y]), np.array(e.cov_matrix())))
-            tgts = sorted(m.neighbors, key=lambda r: int(r[1:]))  # type: ignore[attr-defined]
+            tgts = sorted(m.neighbors, key=lambda r: int(r[1:]))
             if not tgts:
                 continue
-            own = np.array([(m.neighbors[t].x, m.neighbors[t].y) for t in tgts])  # type: ignore[attr-defined]
+            own = np.array([(m.neighbors[t].x, m.neighbors[t].y) for t in tgts])
             world = frame_to_world(start, own)
             e2 = [float(np.sum((w - truth[t]) ** 2)) for t, w in zip(tgts, world, strict=True) if t in truth]
             if e2:
                 self._scalar(f"metrics/rel_error/{rid}", tick, float(np.sqrt(np.mean(e2))))
                 e2_all += e2
             sees_pts.append(world)
-            sees_own.append((start, own, np.array([m.neighbors[t].cov for t in tgts])))  # type: ignore[attr-defined]
+            sees_own.append((start, own, np.array([m.neighbors[t].cov for t in tgts])))
             sees_col += [color(int(t[1:])) for t in tgts]
             sees_obs += [f"{rid}>{t}" for t in tgts]
         for ap, items in ap_pts.items():

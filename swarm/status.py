@@ -50,6 +50,15 @@ class Node:
     up_s: float | None = None
 
 
+def _int_or_none(v: object) -> int | None:
+    """A status reply's integer field (a peer's JSON: anything else shows as unknown)."""
+    return v if isinstance(v, int) and not isinstance(v, bool) else None
+
+
+def _float_or_none(v: object) -> float | None:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
 def collect(session: zenoh.Session, ns: str, timeout: float = STATUS_QUERY_S) -> list[Node]:
     """Every process with a liveliness token under ``ns`` (``swarm/<name>`` or ``swarm/*``),
     with what its status queryable says (a process that does not answer is listed as ``?``)."""
@@ -69,7 +78,7 @@ def collect(session: zenoh.Session, ns: str, timeout: float = STATUS_QUERY_S) ->
     for k in sorted(tokens | set(details), key=lambda k: (k[0], ROLE_ORDER.get(k[1], 9), _num(k[2]))):
         d = details.get(k, {})
         nodes.append(Node(k[0], k[1], k[2], k in tokens, str(d.get("host", "?")),
-                          d.get("pid"), d.get("tick"), d.get("up_s")))  # type: ignore[arg-type]
+                          _int_or_none(d.get("pid")), _int_or_none(d.get("tick")), _float_or_none(d.get("up_s"))))
     return nodes
 
 

@@ -380,8 +380,8 @@ class GaussianProcess:
             gp.set_data(np.array(state["X"]), np.array(state["y"]))
         return gp
 
-    def copy_with(self, **kw: object) -> Hyper:
-        return replace(self.hyper, **kw)  # type: ignore[arg-type]
+    def copy_with(self, **kw: float) -> Hyper:
+        return replace(self.hyper, **kw)
 
 
 def fit_model(kind: KernelName, mean_kind: MeanName, X: Array, y: Array, start: Hyper,

@@ -23,6 +23,7 @@ import numpy as np
 from agents.behaviors import MotionLimits, WalkState, random_walk
 from agents.estimation.gp import GaussianProcess
 from agents.estimation.hgp import SourceEstimate, dense_search, gradient_ascent, hgp_search, sparse_search
+from agents.estimation.mean import MeanName
 from sim_world.core import WorldParams, in_start_frame, initial_state, observe, step
 from swarm.scenario import Scenario
 
@@ -51,10 +52,11 @@ def random_walk_paths(sc: Scenario) -> list[Path]:
         obs = observe(state, p)
         cmds = np.zeros((len(p.robot_ids), 2))
         for i in range(len(p.robot_ids)):
-            pose = tuple(float(v) for v in obs.odom[i])
+            x, y, th = (float(v) for v in obs.odom[i])
+            pose = (x, y, th)
             xs[i].append(obs.odom[i, :2].copy())
             ys[i].append(float(obs.rssi[i, 0]))
-            walks[i], lin, ang = random_walk(walks[i], pose, rngs[i], lim)  # type: ignore[arg-type]
+            walks[i], lin, ang = random_walk(walks[i], pose, rngs[i], lim)
             cmds[i] = (lin, ang)
         if tick < sc.ticks - 1:
             state = step(state, cmds, p)
@@ -69,11 +71,11 @@ def _timed(fn: Callable[[], SourceEstimate]) -> tuple[SourceEstimate, float]:
     return est, (time.perf_counter() - t) * 1e3
 
 
-def evaluate_path(path: Path, mean: str, seed: int, res: tuple[float, ...] = LEVEL_RES[:4],
+def evaluate_path(path: Path, mean: MeanName, seed: int, res: tuple[float, ...] = LEVEL_RES[:4],
                   grid: int = 30) -> dict[str, dict[str, float]]:
     """Error and times of every method on one path; returns ``{method: {err_m, train_ms, infer_ms}}``."""
     t = time.perf_counter()
-    gp = GaussianProcess("rbf", mean, len(path.y)).fit(path.X, path.y, rng=np.random.default_rng(seed))  # type: ignore[arg-type]
+    gp = GaussianProcess("rbf", mean, len(path.y)).fit(path.X, path.y, rng=np.random.default_rng(seed))
     train_ms = (time.perf_counter() - t) * 1e3
     robot = path.X[-1]
     src = gp.mean_fn.source

@@ -74,6 +74,12 @@ def _rmse(rec: dict[str, object]) -> float:
     return v
 
 
+def _named(rec: dict[str, object]) -> list[str]:
+    v = rec["suspect_peers"]
+    assert isinstance(v, list)
+    return [str(p) for p in v]
+
+
 def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> None:
     clean = {r["seed"]: _rmse(r) for r in res["clean"]}
     ref = {r["seed"]: _rmse(r) for r in res[HONEST[1]]}
@@ -89,7 +95,7 @@ def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> N
         if lie.startswith("d0"):  # a channel lie is sent only by a robot that has a summary to share
             sent = [r for r in recs if r["seed"] in shared]
             named_txt += f" ({sum(r['suspect_peers'] == [LIAR] for r in sent)}/{len(sent)} that sent one)"
-        others = sum(any(p != LIAR for p in r["suspect_peers"]) for r in recs)  # type: ignore[attr-defined]
+        others = sum(any(p != LIAR for p in _named(r)) for r in recs)
         rows.append([lie, f"{_pooled(recs):.3f}", f"{_pooled(recs) / _pooled(res['clean']):.3f}",
                      f"{max(ratios):.3f}", f"{sum(x <= TARGET_RATIO for x in ratios)}/{len(ratios)}",
                      f"{_pooled(recs) / _pooled(res[HONEST[1]]):.3f}",
@@ -98,7 +104,7 @@ def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> N
         ["run", "honest-pair RMSE m (pooled)", "/ clean", "worst seed / clean", f"seeds <= {TARGET_RATIO}x clean",
          "/ r4 withholding", f"seeds <= {TARGET_RATIO}x withholding", "suspect_peers exactly [] / [r4]",
          "runs naming an honest robot"], rows)
-    per = [[str(r["seed"]), *(f"{float(x['honest_rmse_m']):.3f} {','.join(x['suspect_peers']) or '-'}"  # type: ignore[arg-type]
+    per = [[str(r["seed"]), *(f"{_rmse(x):.3f} {','.join(_named(x)) or '-'}"
                               for x in (next(y for y in res[lie] if y["seed"] == r["seed"]) for lie in res))]
            for r in res["clean"]]
     text += "\n\nPer seed, honest-pair RMSE m and the robots named:\n\n" + rep.table(["seed", *res], per)

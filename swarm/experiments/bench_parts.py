@@ -46,12 +46,13 @@ def _state(samples: int) -> tuple[AgentCore, Sense, list[Gossip]]:
     from swarm.experiments.offline import simulate
 
     sc = load_scenario(SCENARIO, [f"ticks={samples + 1}"])
-    kept: dict[str, object] = {}
+    kept: list[AgentCore] = []
+    peers: list[Gossip] = []
 
     def grab(tick: int, cores: dict[str, AgentCore]) -> None:
         if tick == samples - 1:
-            kept["core"] = _copy(cores["r0"])
-            kept["gossip"] = [cores[r]._gossip for r in ("r1", "r2")]
+            kept.append(_copy(cores["r0"]))
+            peers.extend(g for r in ("r1", "r2") if (g := cores[r]._gossip) is not None)
 
     captured: list[Sense] = []
     orig = AgentCore.on_sense
@@ -61,12 +62,13 @@ def _state(samples: int) -> tuple[AgentCore, Sense, list[Gossip]]:
             captured.append(s)
         return orig(self, s)
 
-    AgentCore.on_sense = spy  # type: ignore[method-assign]
+    # a spy on the class: simulate() builds the cores itself
+    AgentCore.on_sense = spy  # type: ignore[method-assign]  # the spy, for this one run
     try:
         simulate(sc, on_tick=grab)
     finally:
-        AgentCore.on_sense = orig  # type: ignore[method-assign]
-    return kept["core"], captured[0], kept["gossip"]  # type: ignore[return-value]
+        AgentCore.on_sense = orig  # type: ignore[method-assign]  # and back
+    return kept[0], captured[0], peers
 
 
 def _copy(core: AgentCore) -> AgentCore:
@@ -146,7 +148,7 @@ def _refit_ms(core: AgentCore, repeat: int) -> float:
         est._hyper_n.pop(ap, None)  # force the hyperparameter refit as well: the costlier job
         fn, args = est._job(ap, est.gps[ap], est.samples)
         t = time.thread_time()
-        fn(*args)  # type: ignore[operator]
+        fn(*args)  # type: ignore[operator]  # _job gives (callable, args) typed as objects: a worker job
         times.append((time.thread_time() - t) * 1e3)
     return statistics.median(times)
 
