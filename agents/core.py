@@ -23,7 +23,6 @@ from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
 from agents.estimation.trust import (
-    CHI2_2_999,
     CLAIM_MAX_VAR,
     MIN_JUDGED,
     level_contradicts,
@@ -305,10 +304,10 @@ class AgentCore:
             return BASE_PRIOR
         fix = self.fixes.get(ap)
         mine = fix.posterior.own_beta if fix is not None and fix.posterior is not None else None
-        kept, rejected = screen_channels(mine, peers)
-        for rid, d2 in rejected.items():
-            if d2 > CHI2_2_999:
-                self.trust.fail(rid, "channel", f"{ap} summary {d2:.0f} (chi-square 2) from the others'")
+        # an outlier is left out, not counted against its sender: real radio disagrees this much
+        # too (ble-tracks: honest summaries 16-31 chi-square from the others'); the level check
+        # above is what names a liar
+        kept, _ = screen_channels(mine, peers)
         return fused_prior(list(kept.values())) if kept else BASE_PRIOR
 
     def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:

@@ -27,8 +27,7 @@ import numpy as np
 from agents.estimation.ap_posterior import Array, Gaussian2
 from agents.estimation.channel import fused_prior
 
-CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom: counted against a peer
-CHI2_2_99 = 9.210  # 99 %: dropped from this prior (a wrong summary costs more than a lost honest one)
+CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom
 # covariance added to every channel comparison: (3 dB)^2 on d0 (two radios' offsets, 2 dB each,
 # plus slack), (0.3)^2 on eta (the base prior's std: a fit's eta is the least certain part)
 CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
@@ -52,7 +51,7 @@ def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
 
 
 def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2],
-                    limit: float = CHI2_2_99) -> tuple[dict[str, Gaussian2], dict[str, float]]:
+                    limit: float = CHI2_2_999) -> tuple[dict[str, Gaussian2], dict[str, float]]:
     """The peers whose summaries agree with the rest (to fuse), and the rejected ones with their
     squared Mahalanobis distance (chi-square, 2 dof) to the consensus of the others. A summary the
     others cannot judge yet (their d0 vaguer than :data:`REST_MAX_D0_VAR`) is kept with its
