@@ -3,7 +3,10 @@ gossip is altered as it leaves (faults.byzantine), honest gossip names nobody.""
 
 from __future__ import annotations
 
+import math
+
 from agents.core import AgentCore
+from swarm.experiments.offline import simulate
 from swarm.faults import REPLAY_LAG_TICKS
 from swarm.messages import ApEstimate, ChannelSummary, Gossip, Pose, Sense
 from swarm.scenario import load_scenario
@@ -32,8 +35,11 @@ def _run_liar(sets: list[str], ticks: int) -> list[list[Gossip]]:
     core = AgentCore("r4", sc)
     out = []
     for t in range(ticks):
-        core.on_sense(Sense(v=1, robot="r4", tick=t, t=t * sc.dt, odom=Pose(x=0.01 * t, y=0.0, theta=0.0),
-                            compass=0.0, rssi={"ap0": -40.0 - 0.01 * t}))
+        # a loop past an AP at (0.5, 0.3) of its own frame, readings from the log-distance law
+        x, y = 1.2 * math.sin(0.05 * t), 0.9 * (1.0 - math.cos(0.07 * t))
+        rssi = -20.0 - 30.0 * math.log10(max(math.hypot(x - 0.5, y - 0.3), 0.1)) + 1.5 * math.sin(1.7 * t)
+        core.on_sense(Sense(v=1, robot="r4", tick=t, t=t * sc.dt, odom=Pose(x=x, y=y, theta=0.0),
+                            compass=0.0, rssi={"ap0": rssi}))
         out.append(core.outgoing(t))
         core.finish(t)
     core.close()
@@ -59,3 +65,27 @@ def test_a_byzantine_robot_shifts_its_ap_estimates_as_they_leave() -> None:
         assert abs(g.ap["ap0"].x - h.ap["ap0"].x - 3.0) < 1e-3 and g.ap["ap0"].y == h.ap["ap0"].y
         if h.channel:
             assert abs(g.channel["ap0"].d0 - h.channel["ap0"].d0 - 20.0) < 1e-2  # type: ignore[index]
+
+
+def _named(lie: str) -> dict[str, list[str]]:
+    """Who named whom in a seeded offline run of scenarios/byzantine.yaml with r4 lying."""
+    sc = load_scenario(SCENARIOS / "byzantine.yaml", ["seed=3", "ticks=200", "faults.byzantine.robot=r4", lie])
+    return simulate(sc).suspects
+
+
+def test_a_d0_liar_is_named_by_every_honest_robot_and_nobody_else_is() -> None:
+    assert _named("faults.byzantine.d0_offset_db=20.0") == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"],
+                                                           "r4": []}
+
+
+def test_an_ap_liar_is_named_by_every_honest_robot_and_nobody_else_is() -> None:
+    assert _named("faults.byzantine.ap_offset_m=3.0") == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"],
+                                                         "r4": []}
+
+
+def test_a_robot_withholding_its_channel_sends_none_and_is_not_named() -> None:
+    honest = _run_liar([], 60)
+    out = _run_liar(["faults.byzantine.robot=r4", "faults.byzantine.withhold_channel=true"], 60)
+    assert any(g.channel for o in honest for g in o)  # there was something to withhold
+    assert all(g.channel is None for o in out for g in o)
+    assert [g.ap for o in out for g in o] == [g.ap for o in honest for g in o]  # the rest as it was

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from agents.estimation.ap_posterior import Gaussian2
-from agents.estimation.trust import CHI2_2_999, map_misfit, misfit_outliers, screen_channels
+from agents.estimation.trust import (
+    CHI2_2_999,
+    level_contradicts,
+    map_level,
+    map_misfit,
+    misfit_outliers,
+    screen_channels,
+)
 
 
 def _summary(d0: float, eta: float, sd0: float = 1.0, seta: float = 0.1) -> Gaussian2:
@@ -62,3 +69,17 @@ def test_maps_too_thin_or_too_few_robots_are_not_judged() -> None:
     P, m, n = _map(np.zeros(2), rng, n=4)
     assert map_misfit(P, m, n, np.zeros(2), 3.0) is None  # 12 readings < MIN_MAP_READINGS
     assert misfit_outliers({"r0": 2.0, "r1": 20.0}) == {}  # two robots: no majority to judge by
+
+
+def test_a_d0_20_db_off_its_own_map_contradicts_it_and_honest_ones_never_do() -> None:
+    rng = np.random.default_rng(11)
+    ap = np.array([0.5, -0.3])
+    for _ in range(200):
+        P, m, n = _map(ap, rng)
+        claim = ap + rng.normal(0, 0.2, 2)  # the peer's own AP estimate, roughly right
+        level = map_level(P, m, n, claim, 3.0)
+        assert level is not None and abs(level - -20.0) < 5.0  # the law's d0, from the map alone
+        honest_d0 = -20.0 + rng.normal(0, 1.0)  # its own posterior's d0, about as good
+        assert not level_contradicts(level, honest_d0, 1.0)
+        assert level_contradicts(level, honest_d0 + 20.0, 1.0)
+    assert map_level(*_map(ap, rng, n=4), ap, 3.0) is None  # too few readings: not judged
