@@ -22,7 +22,7 @@ from pathlib import Path
 from agents.estimation.gp import Hyper
 from swarm.errors import MessageError
 from swarm.jsonl import JsonLines, read_records
-from swarm.messages import Sense, decode
+from swarm.messages import Sense, decode, to_builtins
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class Journal:
         self._hyper: dict[str, Hyper] = {}
 
     def tick(self, sense: Sense | None, seq: int) -> None:
-        self._lines.write({"sense": sense.model_dump(mode="json"), "seq": seq} if sense is not None else {"seq": seq})
+        self._lines.write({"sense": to_builtins(sense), "seq": seq} if sense is not None else {"seq": seq})
 
     def hyper(self, hyper: dict[str, Hyper]) -> None:
         """Write the hyperparameters when a refit changed them."""

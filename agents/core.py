@@ -475,12 +475,11 @@ class AgentCore:
         fixes = locate_neighbors(me, views) if me.ap else {}
         fixes = {rid: self._align(rid, f, gossip[rid], tick) for rid, f in fixes.items()}
         self._judge_ap_claims(gossip, tick)
-        # built without re-validation (N-1 of them every tick): Eq. 11 of validated, finite inputs
-        # is finite, and a non-finite result is dropped here rather than sent
-        neighbors = {rid: Neighbor.model_construct(x=f.position[0], y=f.position[1],
-                                                   cov=self._distrusted(rid, self._aged(f.cov,
-                                                                                         tick - gossip[rid].tick)),
-                                                   age_ticks=max(0, tick - gossip[rid].tick))
+        # Eq. 11 of validated, finite inputs is finite, and a non-finite result is dropped here
+        # rather than sent
+        neighbors = {rid: Neighbor(x=f.position[0], y=f.position[1],
+                                   cov=self._distrusted(rid, self._aged(f.cov, tick - gossip[rid].tick)),
+                                   age_ticks=max(0, tick - gossip[rid].tick))
                      for rid in sorted(fixes) if finite_fix(f := fixes[rid])}
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3

@@ -12,6 +12,7 @@ import functools
 from collections.abc import Callable
 
 import numpy as np
+from msgspec.structs import replace
 
 from swarm.messages import Gossip, Sense
 from swarm.recordings import recorded_at
@@ -68,14 +69,14 @@ def tampered(b: Byzantine, g: Gossip) -> Gossip:
     (SPEC-free test fault)."""
     if b.d0_offset_db == 0.0 and b.ap_offset_m == 0.0 and not b.withhold_channel:
         return g
-    ap = {a: e.model_copy(update={"x": round(e.x + b.ap_offset_m, 4)}) for a, e in g.ap.items()}
+    ap = {a: replace(e, x=round(e.x + b.ap_offset_m, 4)) for a, e in g.ap.items()}
     channel = None if g.channel is None or b.withhold_channel else {
-        a: c.model_copy(update={"d0": round(c.d0 + b.d0_offset_db, 3)}) for a, c in g.channel.items()}
-    return g.model_copy(update={"ap": ap, "channel": channel})
+        a: replace(c, d0=round(c.d0 + b.d0_offset_db, 3)) for a, c in g.channel.items()}
+    return replace(g, ap=ap, channel=channel)
 
 
 def replayed(b: Byzantine, made: dict[int, Gossip], tick: int, seq: int) -> Gossip | None:
     """``faults.byzantine.replay``: the gossip made ``REPLAY_LAG_TICKS`` before ``tick`` again,
     under a fresh ``seq`` (what an attacker that recorded the robot's traffic would send)."""
     old = made.get(tick - REPLAY_LAG_TICKS) if b.replay else None
-    return None if old is None else tampered(b, old).model_copy(update={"seq": seq})
+    return None if old is None else replace(tampered(b, old), seq=seq)

@@ -1,44 +1,53 @@
-"""Wire messages (SPEC section 4) as frozen pydantic models with JSON encode/decode.
+"""Wire messages (SPEC section 4) as frozen msgspec structs with strict JSON encode/decode.
 
 :func:`decode` is the one place inbound bytes become typed messages: any failure (bad UTF-8, bad
 JSON, wrong version, missing or extra field, wrong type, NaN/inf) raises :class:`MessageError`
-and nothing else.
+and nothing else. msgspec (compiled) rather than pydantic: an agent decodes N-1 gossip messages a
+tick, and at 50 robots on two cores pydantic's decoding alone was a fifth of the CPU budget (#22).
+The same schema and strictness as the pydantic models they replace (``tests/swarm/test_messages.py``
+keeps both accepting and rejecting the same payloads): ``"1"`` is not 1, ``true`` is not 1, an
+integer is a float, ``[a, b]`` is a tuple, NaN, Infinity and overflowing numbers are invalid.
+Constructors do not type-check (code builds messages from its own values); ``__post_init__``
+checks (PSD covariances, shapes) run on construction and on decode alike.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+import msgspec
+from msgspec import Meta
 
 from swarm.errors import MessageError
 
 WIRE_VERSION = 1
 MAX_PAYLOAD_BYTES = 256 * 1024  # far above any legitimate message; bounds hostile input
 
-RobotId = Annotated[str, Field(pattern=r"^r[0-9]{1,4}$")]
-ApId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", max_length=32)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Tick = Annotated[int, Field(ge=0, lt=2**53)]
+RobotId = Annotated[str, Meta(pattern=r"^r[0-9]{1,4}$")]
+ApId = Annotated[str, Meta(pattern=r"^[A-Za-z0-9_-]{1,32}$", max_length=32)]
+Finite = float  # JSON has no NaN or Infinity, and msgspec refuses numbers that overflow to inf
+Tick = Annotated[int, Meta(ge=0, lt=2**53)]
+NonNegTime = Annotated[float, Meta(ge=0.0)]
 
 
-class _Msg(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+class _Msg(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Every wire message: immutable, unknown fields refused (each class repeats the options for
+    the type checker; msgspec would inherit them)."""
 
 
-class Pose(_Msg):
+class Pose(_Msg, frozen=True, forbid_unknown_fields=True):
     x: Finite
     y: Finite
     theta: Finite
 
 
-class Point(_Msg):
+class Point(_Msg, frozen=True, forbid_unknown_fields=True):
     x: Finite
     y: Finite
 
 
-NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Meta(ge=0.0)]
 
 
 Sym2 = tuple[tuple[float, float], tuple[float, float]]
@@ -55,24 +64,22 @@ def _check_psd(xx: float, xy: float, yy: float, name: str) -> None:
         raise ValueError(f"{name}: expected a positive semi-definite [xx, xy, yy], got {[xx, xy, yy]}")
 
 
-class ApEstimate(_Msg):
+class ApEstimate(_Msg, frozen=True, forbid_unknown_fields=True):
     x: Finite
     y: Finite
     var: NonNeg
     cov: tuple[Finite, Finite, Finite] | None = None  # upper triangle [xx, xy, yy], m^2
 
-    @model_validator(mode="after")
-    def _psd(self) -> ApEstimate:
+    def __post_init__(self) -> None:
         if self.cov is not None:
             _check_psd(*self.cov, "cov")
-        return self
 
     def cov_matrix(self) -> Sym2:
         """The 2x2 covariance; an isotropic ``var`` when the sender gave none."""
         return sym2(self.cov if self.cov is not None else (self.var, 0.0, self.var))
 
 
-class ChannelSummary(_Msg):
+class ChannelSummary(_Msg, frozen=True, forbid_unknown_fields=True):
     """One robot's own evidence about an AP's channel weights (cooperative calibration): its
     posterior of ``(d0, eta)`` from its own samples under the common base prior, as a mean and an
     information matrix (upper triangle)."""
@@ -81,97 +88,92 @@ class ChannelSummary(_Msg):
     eta: Finite
     info: tuple[Finite, Finite, Finite]
 
-    @model_validator(mode="after")
-    def _pd(self) -> ChannelSummary:
+    def __post_init__(self) -> None:
         _check_psd(*self.info, "info")
         if self.info[0] <= 0 or self.info[2] <= 0:
             raise ValueError(f"info: expected positive definite, got {list(self.info)}")
-        return self
 
 
-class Versioned(_Msg):
+class Versioned(_Msg, frozen=True, forbid_unknown_fields=True):
     v: Literal[1]
 
 
-class Sense(Versioned):
+class Sense(Versioned, frozen=True, forbid_unknown_fields=True):
     robot: RobotId
     tick: Tick
-    t: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+    t: NonNegTime
     odom: Pose
     compass: Finite
-    rssi: Annotated[dict[ApId, Finite], Field(max_length=64)]
+    rssi: Annotated[dict[ApId, Finite], Meta(max_length=64)]
 
 
-class Truth(Versioned):
+class Truth(Versioned, frozen=True, forbid_unknown_fields=True):
     tick: Tick
-    t: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-    robots: Annotated[dict[RobotId, Pose], Field(max_length=1000)]
-    access_points: Annotated[dict[ApId, Point], Field(max_length=64)]
+    t: NonNegTime
+    robots: Annotated[dict[RobotId, Pose], Meta(max_length=1000)]
+    access_points: Annotated[dict[ApId, Point], Meta(max_length=64)]
 
 
-class Cmd(Versioned):
+class Cmd(Versioned, frozen=True, forbid_unknown_fields=True):
     robot: RobotId
     tick: Tick
     linear: Finite
     angular: Finite
 
 
-class Gossip(Versioned):
+class Gossip(Versioned, frozen=True, forbid_unknown_fields=True):
     robot: RobotId
     seq: Tick
     tick: Tick
-    ap: Annotated[dict[ApId, ApEstimate], Field(max_length=64)]
+    ap: Annotated[dict[ApId, ApEstimate], Meta(max_length=64)]
     pose: Pose
     frame_heading: Finite
-    channel: Annotated[dict[ApId, ChannelSummary], Field(max_length=64)] | None = None
+    channel: Annotated[dict[ApId, ChannelSummary], Meta(max_length=64)] | None = None
 
 
-class Neighbor(_Msg):
+class Neighbor(_Msg, frozen=True, forbid_unknown_fields=True):
     x: Finite
     y: Finite
     cov: tuple[tuple[Finite, Finite], tuple[Finite, Finite]]
-    age_ticks: Annotated[int, Field(ge=0)]
+    age_ticks: Annotated[int, Meta(ge=0)]
 
 
-class Timing(_Msg):
-    hgp_ms: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-    cycle_ms: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+class Timing(_Msg, frozen=True, forbid_unknown_fields=True):
+    hgp_ms: NonNeg
+    cycle_ms: NonNeg
 
 
-class Estimate(Versioned):
+class Estimate(Versioned, frozen=True, forbid_unknown_fields=True):
     robot: RobotId
     tick: Tick
-    ap: Annotated[dict[ApId, ApEstimate], Field(max_length=64)]
-    neighbors: Annotated[dict[RobotId, Neighbor], Field(max_length=1000)]
+    ap: Annotated[dict[ApId, ApEstimate], Meta(max_length=64)]
+    neighbors: Annotated[dict[RobotId, Neighbor], Meta(max_length=1000)]
     timing: Timing
-    samples: Annotated[int, Field(ge=0)]
+    samples: Annotated[int, Meta(ge=0)]
 
-    @model_validator(mode="after")
-    def _not_self(self) -> Estimate:
+    def __post_init__(self) -> None:
         if self.robot in self.neighbors:
             raise ValueError(f"neighbors: expected other robots than {self.robot}, got itself")
-        return self
 
 
 MAX_MAP_CELLS = 4000
 
 
-class MapSummary(Versioned):
+class MapSummary(Versioned, frozen=True, forbid_unknown_fields=True):
     """A robot's RSSI map summary in its own frame (cooperative map alignment, README): per cell
     its position ``x``, ``y``, and per AP of ``aps`` the mean RSSI ``m`` (null: not heard there)
     and the readings behind it ``n``."""
 
     robot: RobotId
     tick: Tick
-    cell_m: Annotated[float, Field(gt=0.0, le=100.0, allow_inf_nan=False)]
-    aps: Annotated[list[ApId], Field(max_length=64)]
-    x: Annotated[list[Finite], Field(max_length=MAX_MAP_CELLS)]
-    y: Annotated[list[Finite], Field(max_length=MAX_MAP_CELLS)]
-    m: Annotated[list[list[Finite | None]], Field(max_length=MAX_MAP_CELLS)]
-    n: Annotated[list[list[NonNeg]], Field(max_length=MAX_MAP_CELLS)]
+    cell_m: Annotated[float, Meta(gt=0.0, le=100.0)]
+    aps: Annotated[list[ApId], Meta(max_length=64)]
+    x: Annotated[list[Finite], Meta(max_length=MAX_MAP_CELLS)]
+    y: Annotated[list[Finite], Meta(max_length=MAX_MAP_CELLS)]
+    m: Annotated[list[list[Finite | None]], Meta(max_length=MAX_MAP_CELLS)]
+    n: Annotated[list[list[NonNeg]], Meta(max_length=MAX_MAP_CELLS)]
 
-    @model_validator(mode="after")
-    def _shape(self) -> MapSummary:
+    def __post_init__(self) -> None:
         k, a = len(self.x), len(self.aps)
         if len(self.y) != k or len(self.m) != k or len(self.n) != k:
             lengths = [len(self.x), len(self.y), len(self.m), len(self.n)]
@@ -180,14 +182,13 @@ class MapSummary(Versioned):
             raise ValueError(f"m, n: expected {a} values per cell (one per AP), got another count")
         if len(set(self.aps)) != a:
             raise ValueError(f"aps: expected unique ids, got {self.aps}")
-        return self
 
 
-class End(Versioned):
+class End(Versioned, frozen=True, forbid_unknown_fields=True):
     """The world's end-of-run mark (``NS/world/end``): published after the last tick's truth and
     senses, so a subscriber that has it has everything the world sent before it."""
 
-    ticks_completed: Annotated[int, Field(ge=0, lt=2**53)]
+    ticks_completed: Tick
 
 
 Message = Sense | Truth | Cmd | Gossip | Estimate | End | MapSummary
@@ -204,9 +205,26 @@ _KIND: dict[str, type[_Msg]] = {
 }
 
 
+_ENCODER = msgspec.json.Encoder()
+_DECODERS: dict[type, msgspec.json.Decoder[Any]] = {}
+
+
 def encode(msg: Message) -> bytes:
     """Serialize a message to compact UTF-8 JSON."""
-    return msg.model_dump_json().encode("utf-8")
+    return _ENCODER.encode(msg)
+
+
+def to_builtins(msg: Message) -> dict[str, Any]:
+    """The message as JSON-ready builtins (dicts, lists, numbers), e.g. for a journal line."""
+    out: dict[str, Any] = msgspec.to_builtins(msg)
+    return out
+
+
+def _decoder(kind: type[M]) -> msgspec.json.Decoder[M]:
+    dec = _DECODERS.get(kind)
+    if dec is None:
+        dec = _DECODERS[kind] = msgspec.json.Decoder(kind)
+    return dec
 
 
 def decode(payload: bytes | bytearray | memoryview | str, kind: type[M]) -> M:
@@ -221,19 +239,24 @@ def decode(payload: bytes | bytearray | memoryview | str, kind: type[M]) -> M:
     except UnicodeDecodeError as exc:
         raise MessageError(f"payload: expected UTF-8 JSON, got {exc}") from None
     try:
-        # JSON mode of a strict model: "1" is not 1, [a, b] is a tuple, NaN/inf are rejected
-        return kind.model_validate_json(raw)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        field = ".".join(str(p) for p in first["loc"]) or kind.__name__.lower()
-        if first["type"] == "json_invalid":
-            raise MessageError(f"payload: expected UTF-8 JSON, got {first['msg']}") from None
-        if field == "v":
-            raise MessageError(f"v: expected {WIRE_VERSION}, got {first.get('input')!r}") from None
-        raise MessageError(
-            f"{kind.__name__.lower()}.{field}: {first['msg']}, got {first.get('input')!r}"
-            f" ({exc.error_count()} problem(s))"
-        ) from None
+        return _decoder(kind).decode(raw)
+    except msgspec.ValidationError as exc:
+        raise MessageError(_where(kind, str(exc))) from None
+    except msgspec.DecodeError as exc:
+        raise MessageError(f"payload: expected UTF-8 JSON, got {exc}") from None
+
+
+def _where(kind: type, text: str) -> str:
+    """msgspec's ``Expected `int`, got `str` - at `$.tick``` as ``cmd.tick: Expected `int`, got
+    `str```; a wrong version as ``v: expected 1, got ...``."""
+    msg, _, at = text.rpartition(" - at `")
+    if not msg:
+        msg, at = text, "$`"
+    field = at.rstrip("`").removeprefix("$").lstrip(".")
+    if field == "v":
+        return f"v: expected {WIRE_VERSION}, {msg.split(', ', 1)[-1] if ', got' in msg else msg}"
+    name = kind.__name__.lower()
+    return f"{name}.{field}: {msg}" if field else f"{name}: {msg}"
 
 
 def kind_of(name: str) -> type[_Msg]:

@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from msgspec.structs import replace
 from threadpoolctl import threadpool_limits
 
 from agents.core import AgentCore
@@ -85,7 +86,7 @@ def _peers(gossip: list[Gossip], n: int) -> list[bytes]:
     out = []
     for k in range(1, n):
         g = gossip[k % len(gossip)]
-        out.append(encode(g.model_copy(update={"robot": f"r{k}"})))
+        out.append(encode(replace(g, robot=f"r{k}")))
     return out
 
 
@@ -102,11 +103,11 @@ def _parts_row(base: AgentCore, sense: Sense, gossip: list[Gossip], n: int, repe
         fresh()
         box["c"].on_sense(sense)
         for g in decoded:
-            box["c"].on_gossip(g.model_copy(update={"tick": sense.tick, "seq": g.seq + 1}))
+            box["c"].on_gossip(replace(g, tick=sense.tick, seq=g.seq + 1))
 
     def gossip_in() -> None:
         for g in decoded:
-            box["c"].on_gossip(g.model_copy(update={"seq": g.seq + 1}))
+            box["c"].on_gossip(replace(g, seq=g.seq + 1))
 
     row = {
         "sense_ms": _cpu_ms(lambda: box["c"].on_sense(sense), fresh, repeat),

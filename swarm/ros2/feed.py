@@ -21,11 +21,10 @@ from collections import Counter
 from typing import Any
 
 import zenoh
-from pydantic import ValidationError
 
 from swarm.errors import MessageError
 from swarm.inbox import RateLimitedLog
-from swarm.messages import Pose, Sense
+from swarm.messages import Pose, Sense, decode, encode
 from swarm.ros2 import wire
 from swarm.scenario import Scenario
 
@@ -107,13 +106,14 @@ class SenseFeed:
             self._rssi = {}
             p = msg.pose.pose
             yaw = wire.yaw_of(p.orientation)
-            try:
-                s = Sense(v=1, robot=self.robot, tick=tick, t=tick * self.dt_ns / wire.NS_PER_S,
-                          odom=Pose(x=p.position.x, y=p.position.y, theta=yaw),
-                          compass=yaw if self._heading is None else self._heading, rssi=rssi)
-            except ValidationError as exc:
+            try:  # through the wire codec: the same checks as any sense off the network
+                s = decode(encode(Sense(v=1, robot=self.robot, tick=tick, t=tick * self.dt_ns / wire.NS_PER_S,
+                                        odom=Pose(x=p.position.x, y=p.position.y, theta=yaw),
+                                        compass=yaw if self._heading is None else self._heading, rssi=rssi)),
+                           Sense)
+            except MessageError as exc:
                 self.rejected["sense"] += 1
-                self._warn.warning("odometry at tick %d: not a valid sense (%s), dropped", tick, exc.errors()[0]["msg"])
+                self._warn.warning("odometry at tick %d: not a valid sense (%s), dropped", tick, exc)
                 return
             self.last_tick = tick
             self._ready.append(s)

@@ -14,7 +14,7 @@ import pytest
 
 from swarm.errors import DiskError
 from swarm.jsonl import JsonLines, read_records
-from swarm.messages import Pose, Sense
+from swarm.messages import Pose, Sense, to_builtins
 from swarm.runfiles import CsvSet
 from tests.conftest import SCENARIOS
 
@@ -71,7 +71,7 @@ def test_a_full_disk_leaves_whole_journal_lines(tmpfs) -> None:
     j = JsonLines(path)
     with pytest.raises(DiskError, match=r"agent-r0\.jsonl"):
         for tick in range(100_000):
-            j.write({"sense": _sense(tick).model_dump(mode="json"), "seq": tick})
+            j.write({"sense": to_builtins(_sense(tick)), "seq": tick})
     j.close()
     records, torn = read_records(path)
     assert torn == 0 and len(records) > 5 and [r["seq"] for r in records] == list(range(len(records)))

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from msgspec.structs import replace
 
 from swarm.keys import KeySpace
 from swarm.messages import Cmd, Pose, Sense, encode
@@ -40,7 +41,7 @@ def _payloads(rng: random.Random, robot: str, replay: list[bytes]) -> dict[str, 
                  rssi={"ap0": -40.0})
     body = json.loads(encode(good))
     nan = encode(good).replace(b"-40.0", b"NaN")
-    other = encode(good.model_copy(update={"robot": "r9" if robot != "r9" else "r8"}))
+    other = encode(replace(good, robot="r9" if robot != "r9" else "r8"))
     wrong_types = json.dumps({**body, "tick": "twelve", "rssi": [1, 2]}).encode()
     return {
         "random": bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))),
