@@ -29,7 +29,6 @@ from agents.estimation.trust import (
     map_level,
     map_misfit,
     misfit_outliers,
-    screen_channels,
 )
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, plan_goal
@@ -288,7 +287,7 @@ class AgentCore:
 
     def _channel_prior(self, ap: str) -> Gaussian2:
         """The base prior times the latest own-evidence summary for ``ap`` of every peer whose
-        summary agrees with the others' and this robot's own evidence (robust fusion)."""
+        summary agrees with its own map (robust fusion)."""
         peers = {}
         for rid in sorted(self.peers):
             g = self.peers[rid].latest
@@ -300,15 +299,9 @@ class AgentCore:
                     self.trust.fail(rid, "channel", f"{ap} summary d0 {c.d0:.1f} dB, its own map says {level:.1f}")
                     continue
                 peers[rid] = summary
-        if not peers:
-            return BASE_PRIOR
-        fix = self.fixes.get(ap)
-        mine = fix.posterior.own_beta if fix is not None and fix.posterior is not None else None
-        # an outlier is left out, not counted against its sender: real radio disagrees this much
-        # too (ble-tracks: honest summaries 16-31 chi-square from the others'); the level check
-        # above is what names a liar
-        kept, _ = screen_channels(mine, peers)
-        return fused_prior(list(kept.values())) if kept else BASE_PRIOR
+        # no consensus screen: on ble-tracks honest summaries sit 16-31 chi-square from the
+        # others' (real radio), and leaving them out cost the honest swarm 14 % relative RMSE
+        return fused_prior(list(peers.values())) if peers else BASE_PRIOR
 
     def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:
         """The d0 peer ``rid``'s own map implies at its own claim for ``ap`` (None: no map or claim)."""
@@ -507,25 +500,21 @@ class AgentCore:
             if f is None or not f.ready:
                 continue
             eta = float((f.posterior.own_beta if f.posterior is not None else BASE_PRIOR).mean[1])
-            claims = {self.robot: (self.own_map, np.array([f.x, f.y]), f.var)}
-            claims |= {rid: (cm, np.array([e.x, e.y]), e.var) for rid, (_, cm) in maps.items()
-                       if (e := gossip[rid].ap.get(ap)) is not None}
-            misfits, confident = {}, set()
-            for rid, (cm, at, var) in claims.items():
+            # only confident claims are judged: a robot that says it does not know is not lying
+            claims = {self.robot: (self.own_map, np.array([f.x, f.y]))} if f.var <= CLAIM_MAX_VAR else {}
+            claims |= {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
+                       if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
+            misfits = {}
+            for rid, (cm, at) in claims.items():
                 if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],
                                                      at, eta)) is not None:
                     misfits[rid] = v
-                    if var <= CLAIM_MAX_VAR:
-                        confident.add(rid)
             if len(misfits) < MIN_JUDGED:
                 continue
-            # every claim sets the yardstick, only confident ones can fail it: a robot that says
-            # it does not know where the AP is is not lying
-            judged.update({r: 1 for r in confident})
+            judged.update(misfits)
             med = float(np.median(list(misfits.values())))
             for rid, v in misfit_outliers(misfits).items():
-                if rid in confident:
-                    failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
+                failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
         for rid, why in failed.items():
             if rid != self.robot and len(why) > judged[rid] / 2:
                 self.trust.fail(rid, "ap_claim", f"AP estimates off its own map at {len(why)} of "

@@ -274,15 +274,9 @@ def _grid(center: Array, half: Array, n: int) -> tuple[Array, Array, Array]:
     return xs, ys, np.column_stack([gx.ravel(), gy.ravel()])
 
 
-def _next_window(C: Array, logws: tuple[Array, ...], cell: Array, center: Array,
-                 half: Array) -> tuple[Array, Array]:
-    """Bounding box of the cells within LOG_WINDOW of the best under any of ``logws``, grown by one
-    cell."""
-    near = np.zeros(len(C), bool)
-    for logw in logws:
-        if np.isfinite(logw).any():
-            near |= logw >= logw.max() - LOG_WINDOW
-    keep = C[near] if near.any() else C
+def _next_window(C: Array, logw: Array, cell: Array, center: Array, half: Array) -> tuple[Array, Array]:
+    """Bounding box of the cells within LOG_WINDOW of the best, grown by one cell."""
+    keep = C[logw >= logw.max() - LOG_WINDOW]
     lo = np.maximum(keep.min(0) - cell, center - half)
     hi = np.minimum(keep.max(0) + cell, center + half)
     return 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), cell)
@@ -334,11 +328,7 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         trace.append(Level(xs, ys, w.reshape(len(ys), len(xs))))
         if k == levels - 1:
             break
-        # the window also keeps what the samples alone say (BASE_PRIOR): ``own_beta`` is computed
-        # on the finest level, and a window only a wrong fused prior picked would make this
-        # robot's own evidence agree with it (robust fusion)
-        logw0 = _weights_given_c(cand, st, BASE_PRIOR)[0] + box.log_density(C)
-        new_center, new_half = _next_window(C, (logw, logw0), cell, center, half)
+        new_center, new_half = _next_window(C, logw, cell, center, half)
         inside = (np.abs(C - new_center) <= new_half + 1e-12).all(1)
         tail = float(w[~inside].sum())
         log_outside = log_z + np.log(tail) if tail > 0 and np.isfinite(log_z) else -np.inf

@@ -1,13 +1,7 @@
-"""Judging a peer's gossip against the robot's own data and the other peers (robust fusion).
+"""Judging a peer's gossip against its own readings (robust fusion).
 
 Pure and vectorized. Two checks, each built so that honest robots pass them by a wide margin:
 
-* **channel summaries** (:func:`screen_channels`): a peer's ``(d0, eta)`` evidence must agree with
-  what every other source (this robot's own evidence and the other peers', fused as the prior is,
-  :func:`agents.estimation.channel.fused_prior`) says, within their covariances plus
-  :data:`CHANNEL_FLOOR` (radios differ by a d0 offset, :data:`agents.estimation.channel.OFFSET_STD`,
-  and a fit's covariance ignores model discrepancy). The worst outlier is removed and the rest
-  judged again, so one liar cannot drag the consensus onto an honest peer.
 * **channel summary against the peer's own map** (:func:`map_level`, :func:`level_contradicts`):
   the d0 a peer gossips must match the level its own map summary implies at its own AP claim (one
   radio, one set of readings: no radio offset between them); a d0 20 dB off is caught from the
@@ -24,60 +18,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.estimation.ap_posterior import Array, Gaussian2
-from agents.estimation.channel import fused_prior
+from agents.estimation.ap_posterior import Array
 
-CHI2_2_999 = 13.816  # 99.9 % quantile of chi-square with 2 degrees of freedom
-# covariance added to every channel comparison: (3 dB)^2 on d0 (two radios' offsets, 2 dB each,
-# plus slack), (0.3)^2 on eta (the base prior's std: a fit's eta is the least certain part)
-CHANNEL_FLOOR = np.diag([3.0**2, 0.3**2])
-REST_MAX_D0_VAR = 4.0**2  # dB^2: the others must know d0 this well to judge a summary
-UNJUDGED_INFLATE = 4.0  # an unjudged summary's covariance is taken this many times wider
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
 MISFIT_RATIO = 2.0  # a peer's misfit above twice the median robot's ...
 MISFIT_MARGIN_DB = 3.0  # ... and more than this above it is an outlier
+MIN_JUDGED = 3  # robots whose maps are judged together, at least (a median needs a majority)
 # a summary's d0 more than LEVEL_MARGIN_DB + LEVEL_SIGMAS std from its own map's level is a lie
 # (honest robots: within 9 dB in the simulated scenarios, most within 1-2 dB; a 20 dB lie: 19-21)
 LEVEL_MARGIN_DB = 10.0
 LEVEL_SIGMAS = 3.0
-MIN_JUDGED = 3  # robots whose maps are judged together, at least (a median needs a majority)
-
-
-def _disagreement(one: Gaussian2, rest: Gaussian2) -> float:
-    d = one.mean - rest.mean
-    return float(d @ np.linalg.solve(one.cov + rest.cov + CHANNEL_FLOOR, d))
-
-
-def screen_channels(own: Gaussian2 | None, peers: dict[str, Gaussian2],
-                    limit: float = CHI2_2_999) -> tuple[dict[str, Gaussian2], dict[str, float]]:
-    """The peers whose summaries agree with the rest (to fuse), and the rejected ones with their
-    squared Mahalanobis distance (chi-square, 2 dof) to the consensus of the others. A summary the
-    others cannot judge yet (their d0 vaguer than :data:`REST_MAX_D0_VAR`) is kept with its
-    covariance times :data:`UNJUDGED_INFLATE`: a lone liar moves the prior a quarter as much."""
-    kept, rejected = dict(peers), {}
-    while kept:
-        worst, worst_d2 = None, limit
-        for rid, g in kept.items():
-            others = [h for r, h in kept.items() if r != rid] + ([own] if own is not None else [])
-            d2 = _disagreement(g, fused_prior(others)) if others else 0.0
-            if d2 > worst_d2:
-                worst, worst_d2 = rid, d2
-        if worst is None:
-            break
-        rejected[worst] = worst_d2
-        del kept[worst]
-    out = {}
-    for rid in sorted(kept):
-        g = kept[rid]
-        judged = _informative([h for r, h in kept.items() if r != rid] + ([own] if own is not None else []))
-        out[rid] = g if judged else Gaussian2(g.mean, g.cov * UNJUDGED_INFLATE)
-    return out, rejected
-
-
-def _informative(sources: list[Gaussian2]) -> bool:
-    return bool(sources) and float(fused_prior(sources).cov[0, 0]) <= REST_MAX_D0_VAR
 
 
 def _levels(P: Array, m: Array, n: Array, ap: Array, eta: float) -> tuple[Array, Array] | None:

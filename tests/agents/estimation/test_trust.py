@@ -4,46 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.estimation.ap_posterior import Gaussian2
 from agents.estimation.trust import (
-    CHI2_2_999,
     level_contradicts,
     map_level,
     map_misfit,
     misfit_outliers,
-    screen_channels,
 )
-
-
-def _summary(d0: float, eta: float, sd0: float = 1.0, seta: float = 0.1) -> Gaussian2:
-    return Gaussian2(np.array([d0, eta]), np.diag([sd0**2, seta**2]))
-
-
-def test_a_channel_summary_20_db_off_is_rejected_and_the_honest_ones_kept() -> None:
-    rng = np.random.default_rng(3)
-    honest = {f"r{k}": _summary(-20.0 + rng.normal(0, 2.0), 3.0 + rng.normal(0, 0.1)) for k in range(3)}
-    kept, rejected = screen_channels(_summary(-20.5, 3.05), honest | {"r4": _summary(0.0, 3.0)})
-    assert sorted(kept) == ["r0", "r1", "r2"] and list(rejected) == ["r4"] and rejected["r4"] > CHI2_2_999
-
-
-def test_honest_summaries_with_radio_offsets_all_pass() -> None:
-    rng = np.random.default_rng(5)
-    for _ in range(200):  # radios differ by a 2 dB d0 offset each: never a reason to refuse
-        peers = {f"r{k}": _summary(-20.0 + rng.normal(0, 2.0), 3.0 + rng.normal(0, 0.1), 0.5, 0.05) for k in range(4)}
-        kept, rejected = screen_channels(_summary(-20.0 + rng.normal(0, 2.0), 3.0, 0.5, 0.05), peers)
-        assert rejected == {} and len(kept) == 4
-
-
-def test_one_liar_cannot_drag_the_consensus_onto_an_honest_peer() -> None:
-    peers = {"r1": _summary(-20.0, 3.0), "r2": _summary(-21.0, 3.0), "r3": _summary(15.0, 3.0, 0.1, 0.01)}
-    kept, rejected = screen_channels(None, peers)  # no own evidence yet: the peers judge each other
-    assert sorted(kept) == ["r1", "r2"] and list(rejected) == ["r3"]
-
-
-def test_a_summary_nobody_can_judge_yet_counts_a_quarter() -> None:
-    lone = _summary(0.0, 3.0, 1.0, 0.1)
-    kept, rejected = screen_channels(_summary(-20.0, 3.0, 30.0, 0.3), {"r4": lone})  # own evidence still vague
-    assert rejected == {} and np.allclose(kept["r4"].cov, 4.0 * lone.cov)
 
 
 def _map(ap: np.ndarray, rng: np.random.Generator, n: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
