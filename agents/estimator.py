@@ -352,7 +352,8 @@ class RobotEstimator:
         self.refit_cpu_ms.append(cpu_ms)
         if isinstance(result, BayesFit):
             self.bayes[ap] = result
-        elif isinstance(result, tuple):  # fit_model's (hyper, mean function)
+        else:
+            assert isinstance(result, tuple)  # fit_model's (hyper, mean function)
             self.gps[ap].apply(*result)
         self.refits += 1
 

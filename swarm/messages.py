@@ -4,8 +4,8 @@
 JSON, wrong version, missing or extra field, wrong type, NaN/inf) raises :class:`MessageError`
 and nothing else. msgspec (compiled) rather than pydantic: an agent decodes N-1 gossip messages a
 tick, and at 50 robots on two cores pydantic's decoding alone was a fifth of the CPU budget (#22).
-The same schema and strictness as the pydantic models they replace (``tests/swarm/test_messages.py``
-keeps both accepting and rejecting the same payloads): ``"1"`` is not 1, ``true`` is not 1, an
+The same schema and strictness as the pydantic models they replace (``tests/swarm/test_codec.py``
+keeps the old models as an oracle: both accept and reject the same payloads): ``"1"`` is not 1, ``true`` is not 1, an
 integer is a float, ``[a, b]`` is a tuple, NaN, Infinity and overflowing numbers are invalid.
 Constructors do not type-check (code builds messages from its own values); ``__post_init__``
 checks (PSD covariances, shapes) run on construction and on decode alike.
@@ -28,7 +28,7 @@ RobotId = Annotated[str, Meta(pattern=r"^r[0-9]{1,4}$")]
 ApId = Annotated[str, Meta(pattern=r"^[A-Za-z0-9_-]{1,32}$", max_length=32)]
 Finite = float  # JSON has no NaN or Infinity, and msgspec refuses numbers that overflow to inf
 Tick = Annotated[int, Meta(ge=0, lt=2**53)]
-NonNegTime = Annotated[float, Meta(ge=0.0)]
+NonNeg = Annotated[float, Meta(ge=0.0)]
 
 
 class _Msg(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -45,9 +45,6 @@ class Pose(_Msg, frozen=True, forbid_unknown_fields=True):
 class Point(_Msg, frozen=True, forbid_unknown_fields=True):
     x: Finite
     y: Finite
-
-
-NonNeg = Annotated[float, Meta(ge=0.0)]
 
 
 Sym2 = tuple[tuple[float, float], tuple[float, float]]
@@ -101,7 +98,7 @@ class Versioned(_Msg, frozen=True, forbid_unknown_fields=True):
 class Sense(Versioned, frozen=True, forbid_unknown_fields=True):
     robot: RobotId
     tick: Tick
-    t: NonNegTime
+    t: NonNeg
     odom: Pose
     compass: Finite
     rssi: Annotated[dict[ApId, Finite], Meta(max_length=64)]
@@ -109,7 +106,7 @@ class Sense(Versioned, frozen=True, forbid_unknown_fields=True):
 
 class Truth(Versioned, frozen=True, forbid_unknown_fields=True):
     tick: Tick
-    t: NonNegTime
+    t: NonNeg
     robots: Annotated[dict[RobotId, Pose], Meta(max_length=1000)]
     access_points: Annotated[dict[ApId, Point], Meta(max_length=64)]
 
