@@ -60,6 +60,24 @@ MAP_LAG_TICKS = 3  # lockstep: a map summary published at tick t is used from ti
 MAP_CELL_BYTES = 16  # JSON bytes of a map cell's position, plus MAP_AP_BYTES per AP
 MAP_AP_BYTES = 12
 MAP_KEEP = 4  # map summaries kept per peer
+OFFSET_KEY_DECIMALS = 9  # an Eq. 11 offset's posterior is reused while its inputs agree to 1e-9
+# map alignment grids redrawn per second of run time at most (a token bucket of ALIGN_BURST, stalest
+# first): every map summary makes N - 1 grids stale, and a redraw is milliseconds
+ALIGN_PER_S = 4.0
+ALIGN_BURST = 2.0
+# map summary bytes an agent takes in per second from all its peers: above about 10 robots each
+# sender's budget shrinks below ``agent.alignment.bytes_per_s`` (map traffic grows as N^2)
+MAP_RECEIVE_BYTES_PER_S = 40_000.0
+
+
+@dataclass(frozen=True)
+class Aligned:
+    """A peer's map alignment: the maps it was drawn from, its grid (None: no overlap), when."""
+
+    peer_map_tick: int
+    own_map_tick: int
+    grid: Alignment | None
+    tick: int
 
 
 @dataclass
@@ -147,11 +165,17 @@ class AgentCore:
         al = scenario.agent.alignment
         self.map_every = max(1, math.ceil(al.period_s / scenario.dt))  # ticks between map summaries
         n_aps = len(scenario.access_points)
-        self.map_cells_max = max(1, int(al.bytes_per_s * al.period_s / (MAP_CELL_BYTES + MAP_AP_BYTES * n_aps)))
+        send_bytes_per_s = min(al.bytes_per_s, MAP_RECEIVE_BYTES_PER_S / max(1, scenario.robots.count - 1))
+        self.map_cells_max = max(1, int(send_bytes_per_s * al.period_s / (MAP_CELL_BYTES + MAP_AP_BYTES * n_aps)))
         self.own_map: CellMap | None = None  # as last published (peers align against this one)
         self.own_map_tick = -1
         self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
-        self._aligned: dict[str, tuple[int, int, Alignment | None]] = {}  # peer -> (its map tick, own, grid)
+        self._aligned: dict[str, Aligned] = {}
+        self._align_tokens, self._align_tick = ALIGN_BURST, 0  # the redraw budget (ALIGN_PER_S)
+        self._eq11_memo: tuple[tuple[ApFix, ...], tuple[float, ...], dict[str, tuple[Gossip, RelativeFix | None]]] = (
+            (), (), {})
+        self._align_memo: dict[str, tuple[RelativeFix, Aligned, RelativeFix]] = {}  # per peer: (fix, grid, result)
+        self._offset_post: dict[str, tuple[Alignment, tuple[float, ...], tuple[np.ndarray, np.ndarray]]] = {}
         self._map_ticks: dict[tuple[int, int], int | None] = {}  # (robot, period start) -> its map's tick
         self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
         self.trust = TrustBook(robot)
@@ -386,21 +410,59 @@ class AgentCore:
         want = self._map_tick_for(_robot_index(rid), tick)
         return next(((t, m) for t, m in maps if t == want), None)
 
-    def _align(self, rid: str, fix: RelativeFix, g: Gossip, tick: int) -> RelativeFix:
-        """``fix`` times the maps' evidence about the peer's frame offset (its start in this
-        robot's frame): Eq. 11's offset is ``p - R p_j``; the offset's posterior moves the fix."""
-        peer = self._peer_map(rid, tick)
-        if peer is None or self.own_map is None:
-            return fix
-        R = rot(g.frame_heading - self.heading.mean)
-        pj = R @ np.array([g.pose.x, g.pose.y])
-        mean = np.array(fix.position) - pj
-        cov = np.array(fix.cov)
-        hit = self._aligned.get(rid)
-        if hit is None or hit[:2] != (peer[0], self.own_map_tick) or (hit[2] is not None and not hit[2].covers(mean)):
-            hit = (peer[0], self.own_map_tick, alignment(self.own_map, peer[1], mean, cov, R))
-            self._aligned[rid] = hit
-        return aligned_fix(hit[2], fix, pj)
+    def _align_all(self, fixes: dict[str, RelativeFix], gossip: dict[str, Gossip], tick: int) -> dict[str, RelativeFix]:
+        """Each ``fix`` times the maps' evidence about the peer's frame offset (its start in this
+        robot's frame): Eq. 11's offset is ``p - R p_j``; the offset's posterior moves the fix. At
+        most ALIGN_PER_S grids are redrawn a second (none yet first, then the oldest); a grid
+        drawn from older maps keeps serving while it covers the Eq. 11 mean, else the fix stands."""
+        if self.own_map is None:
+            return fixes
+        todo: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, CellMap]]] = {}
+        stale: list[tuple[int, int, str]] = []
+        out = dict(fixes)
+        for rid, fix in fixes.items():
+            peer = self._peer_map(rid, tick)
+            if peer is None:
+                continue
+            hit, memo = self._aligned.get(rid), self._align_memo.get(rid)
+            if (memo is not None and memo[0] is fix and hit is not None and memo[1] is hit
+                    and (hit.peer_map_tick, hit.own_map_tick) == (peer[0], self.own_map_tick)):
+                out[rid] = memo[2]  # the same fix on the same grid
+                continue
+            g = gossip[rid]
+            R = rot(g.frame_heading - self.heading.mean)
+            pj = R @ np.array([g.pose.x, g.pose.y])
+            mean = np.array(fix.position) - pj
+            todo[rid] = (R, pj, mean, np.array(fix.cov), peer)
+            if hit is None or (hit.peer_map_tick, hit.own_map_tick) != (peer[0], self.own_map_tick) or (
+                    hit.grid is not None and not hit.grid.covers(mean)):
+                stale.append((-1 if hit is None else hit.tick, _robot_index(rid), rid))
+        stale.sort()
+        self._align_tokens = min(ALIGN_BURST, self._align_tokens + (tick - self._align_tick) * self.sc.dt * ALIGN_PER_S)
+        self._align_tick = tick
+        redraw = min(len(stale), int(self._align_tokens))
+        self._align_tokens -= redraw
+        for _, _, rid in stale[:redraw]:
+            R, _, mean, cov, (peer_tick, cm) = todo[rid]
+            self._aligned[rid] = Aligned(peer_tick, self.own_map_tick, alignment(self.own_map, cm, mean, cov, R), tick)
+        waiting = {rid for _, _, rid in stale[redraw:]}
+        for rid, (_, pj, mean, cov, _) in todo.items():
+            hit = self._aligned.get(rid)
+            if hit is not None and hit.grid is not None and hit.grid.covers(mean):
+                out[rid] = aligned_fix(hit.grid, fixes[rid], pj, self._offset_posterior(rid, hit.grid, mean, cov))
+            if hit is not None and rid not in waiting:  # a grid still to redraw is checked again
+                self._align_memo[rid] = (fixes[rid], hit, out[rid])
+        return out
+
+    def _offset_posterior(self, rid: str, grid: Alignment, mean: np.ndarray,
+                          cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``grid.posterior(mean, cov)``, remembered per peer: the Eq. 11 offset changes only when
+        an AP estimate does, not with every step of the peer."""
+        key = (*np.round(mean, OFFSET_KEY_DECIMALS), *np.round(cov, OFFSET_KEY_DECIMALS).ravel())
+        hit = self._offset_post.get(rid)
+        if hit is None or hit[0] is not grid or hit[1] != key:
+            hit = self._offset_post[rid] = (grid, key, grid.posterior(mean, cov))
+        return hit[2]
 
     # ---------------------------------------------------------------- peers
     def on_gossip(self, g: Gossip) -> bool:
@@ -463,10 +525,7 @@ class AgentCore:
                        self.pose[:2], self.heading.mean, self.heading.var)
         gossip = {rid: g for rid in sorted(self.peers, key=_robot_index)
                   if (g := self._peer_gossip(tick, self.peers[rid])) is not None}
-        views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
-                                (g.pose.x, g.pose.y), g.frame_heading) for rid, g in gossip.items()}
-        fixes = locate_neighbors(me, views) if me.ap else {}
-        fixes = {rid: self._align(rid, f, gossip[rid], tick) for rid, f in fixes.items()}
+        fixes = self._align_all(self._eq11(me, gossip), gossip, tick)
         self._judge_ap_claims(gossip, tick)
         # Eq. 11 of validated, finite inputs is finite, and a non-finite result is dropped here
         # rather than sent
@@ -482,6 +541,27 @@ class AgentCore:
         cmd = Cmd(v=1, robot=self.robot, tick=tick, linear=linear, angular=angular)
         self._result = (est, cmd)
         return self._result
+
+    def _eq11(self, me: FrameView, gossip: dict[str, Gossip]) -> dict[str, RelativeFix]:
+        """Eq. 11 for every peer, computed again only for the peers whose gossip is new (in real
+        time at large N a peer gossips every k-th tick) unless this robot's own AP fixes or
+        heading changed: the same inputs give the same fix."""
+        if not me.ap:
+            self._eq11_memo = ((), (), {})
+            return {}
+        fixes, head = tuple(self.fixes.values()), (self.heading.mean, self.heading.var)
+        memo_fixes, memo_head, memo = self._eq11_memo
+        if head != memo_head or len(fixes) != len(memo_fixes) or any(
+                a is not b for a, b in zip(fixes, memo_fixes, strict=True)):
+            memo = {}
+        new = {rid: g for rid, g in gossip.items() if rid not in memo or memo[rid][0] is not g}
+        views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
+                                (g.pose.x, g.pose.y), g.frame_heading) for rid, g in new.items()}
+        got = locate_neighbors(me, views)
+        memo = {rid: memo[rid] for rid in gossip if rid in memo and rid not in new}
+        memo |= {rid: (g, got.get(rid)) for rid, g in new.items()}
+        self._eq11_memo = (fixes, head, memo)
+        return {rid: f for rid, (_, f) in memo.items() if f is not None}
 
     def _judge_ap_claims(self, gossip: dict[str, Gossip], tick: int) -> None:
         """Each robot's AP claims against its own map summary, once per new map (robust fusion): a

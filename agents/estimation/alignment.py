@@ -5,8 +5,8 @@ Where two robots' paths cover the same places, their maps of every AP are the sa
 furniture, antenna patterns and all) seen from two frames. Each robot bins its samples into
 cells of ``CELL_M`` (:func:`cell_map`: per cell its mean position, and per AP the mean RSSI and
 the number of readings). For a candidate offset ``t`` of robot j's frame in robot i's
-(j's start in i's frame; ``R`` from the compass-derived frame headings), every cell of j that
-falls within ``CELL_M`` of a cell of i is a pair, and each AP both heard there adds the log
+(j's start in i's frame; ``R`` from the compass-derived frame headings), every cell of j whose
+shifted position falls in a cell of i is a pair, and each AP both heard there adds the log
 likelihood ratio of "the same place" against "two random places of the building"::
 
     llr = log N(d; 0, v) - log N(d; 0, v + 2 V),     d = m_i - m_j,
@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from agents.estimation.relative import RelativeFix
 
@@ -94,33 +94,48 @@ def _common(own: CellMap, peer: CellMap) -> tuple[Array, Array, Array, Array]:
     return own.M[:, io], own.N[:, io], peer.M[:, ip], peer.N[:, ip]
 
 
-def log_likelihood_ratio(own: CellMap, peer: CellMap, offsets: Array, R: Array) -> tuple[Array, Array]:
-    """``(llr, pairs)`` per candidate offset (G, 2): the tempered log likelihood ratio of the
-    maps agreeing there, and how many cells paired."""
-    G = len(offsets)
-    llr, pairs = np.zeros(G), np.zeros(G, dtype=int)
-    if own.cells == 0 or peer.cells == 0:
-        return llr, pairs
+def _pair_llr(own: CellMap, peer: CellMap) -> Array:
+    """``(K_own + 1, K_peer)``: the untempered log likelihood ratio of own cell i and peer cell j
+    being the same place, summed over the APs both heard there (the module's formula); the last
+    row is zero (a peer cell on no own cell adds nothing). It does not depend on the offset, so
+    the offset grid only looks pairs up."""
     Mo, No, Mp, Np = _common(own, peer)
-    if Mo.shape[1] == 0:
-        return llr, pairs
+    C = np.zeros((own.cells + 1, peer.cells))
     both = np.concatenate([Mo[np.isfinite(Mo)], Mp[np.isfinite(Mp)]])
     V = float(np.var(both)) if len(both) > 1 else 0.0
-    tree = cKDTree(own.P)
+    for a in range(Mo.shape[1]):
+        io, jp = np.flatnonzero(np.isfinite(Mo[:, a])), np.flatnonzero(np.isfinite(Mp[:, a]))
+        d = Mo[io, a][:, None] - Mp[jp, a][None, :]
+        v = (S2 / np.maximum(No[io, a], 1e-9))[:, None] + (S2 / np.maximum(Np[jp, a], 1e-9))[None, :] + S2_PLACE
+        C[np.ix_(io, jp)] += -0.5 * d * d / v - 0.5 * np.log(v) + 0.5 * d * d / (v + 2 * V) + 0.5 * np.log(v + 2 * V)
+    return C
+
+
+def _bins(v: Array, lo: int, n: int) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Cell index along one axis (``lo`` the first, ``n`` cells) and whether it is inside."""
+    k = np.floor(v / CELL_M).astype(np.int64) - lo
+    return np.clip(k, 0, n - 1), (k >= 0) & (k < n)
+
+
+def log_likelihood_ratio(own: CellMap, peer: CellMap, xs: Array, ys: Array, R: Array) -> tuple[Array, Array]:
+    """``(llr, pairs)``, each (len(ys), len(xs)), on the grid of offsets ``(xs[a], ys[b])``: the
+    tempered log likelihood ratio of the maps agreeing there, and how many cells paired. A peer
+    cell pairs with the own cell whose ``CELL_M`` bin its shifted position falls in: a table
+    lookup, separable per axis, so the grid costs (Gx + Gy) x K_peer floors and one gather."""
+    shape = (len(ys), len(xs))
+    if own.cells == 0 or peer.cells == 0 or not set(own.aps) & set(peer.aps):
+        return np.zeros(shape), np.zeros(shape, dtype=int)
+    C = _pair_llr(own, peer).ravel()
+    ob = np.floor(own.P / CELL_M).astype(np.int64)
+    lo, n = ob.min(0), ob.max(0) - ob.min(0) + 1
+    table = np.full(int(n[0] * n[1]), own.cells, dtype=np.int64)  # own.cells: C's zero row
+    table[(ob[:, 0] - lo[0]) * n[1] + ob[:, 1] - lo[1]] = np.arange(own.cells)
     Q = peer.P @ R.T
-    for g, t in enumerate(offsets):
-        d, idx = tree.query(Q + t, distance_upper_bound=CELL_M)
-        ok = np.isfinite(d)
-        if not ok.any():
-            continue
-        a, b = Mo[idx[ok]], Mp[ok]
-        v = S2 / np.maximum(No[idx[ok]], 1e-9) + S2 / np.maximum(Np[ok], 1e-9) + S2_PLACE
-        heard = np.isfinite(a) & np.isfinite(b)
-        dd, vv = (a - b)[heard], v[heard]
-        llr[g] = float(np.sum(-0.5 * dd * dd / vv - 0.5 * np.log(vv)
-                              + 0.5 * dd * dd / (vv + 2 * V) + 0.5 * np.log(vv + 2 * V))) / TEMPER
-        pairs[g] = int(ok.sum())
-    return llr, pairs
+    kx, inx = _bins(xs[:, None] + Q[None, :, 0], int(lo[0]), int(n[0]))  # (Gx, Kp)
+    ky, iny = _bins(ys[:, None] + Q[None, :, 1], int(lo[1]), int(n[1]))  # (Gy, Kp)
+    own_idx = np.where(iny[:, None, :] & inx[None, :, :], table[ky[:, None, :] + kx[None, :, :] * n[1]], own.cells)
+    llr = C[own_idx * peer.cells + np.arange(peer.cells)].sum(-1) / TEMPER
+    return llr, (own_idx < own.cells).sum(-1)
 
 
 @dataclass(frozen=True)
@@ -130,6 +145,12 @@ class Alignment:
     offsets: Array  # (G, 2)
     llr: Array  # (G,)
     step: float
+
+    @cached_property
+    def _central(self) -> tuple[Array, Array]:
+        lo, hi = self.offsets.min(0), self.offsets.max(0)
+        q = (hi - lo) / 4
+        return lo + q, hi - q
 
     def posterior(self, mean: Array, cov: Array) -> tuple[Array, Array]:
         """Mean and covariance of ``N(t; mean, cov) * exp(llr(t))`` on the grid."""
@@ -144,17 +165,17 @@ class Alignment:
 
     def covers(self, mean: Array) -> bool:
         """Whether ``mean`` lies in the grid's central half (else the grid must be redrawn)."""
-        lo, hi = self.offsets.min(0), self.offsets.max(0)
-        q = (hi - lo) / 4
-        return bool(np.all(mean >= lo + q) and np.all(mean <= hi - q))
+        lo, hi = self._central
+        return bool(np.all(mean >= lo) and np.all(mean <= hi))
 
 
-def aligned_fix(grid: Alignment | None, fix: RelativeFix, shift: Array) -> RelativeFix:
-    """``fix`` (an Eq. 11 estimate ``offset + shift``) with its offset's posterior on ``grid``;
-    unchanged without a grid (no overlap)."""
+def aligned_fix(grid: Alignment | None, fix: RelativeFix, shift: Array,
+                offset: tuple[Array, Array] | None = None) -> RelativeFix:
+    """``fix`` (an Eq. 11 estimate ``offset + shift``) with its offset's posterior on ``grid``
+    (or the given ``offset`` posterior, already computed); unchanged without a grid (no overlap)."""
     if grid is None:
         return fix
-    m, c = grid.posterior(np.array(fix.position) - shift, np.array(fix.cov))
+    m, c = offset if offset is not None else grid.posterior(np.array(fix.position) - shift, np.array(fix.cov))
     return RelativeFix((float(m[0] + shift[0]), float(m[1] + shift[1])),
                        ((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))), fix.aps_used)
 
@@ -163,10 +184,11 @@ def alignment(own: CellMap, peer: CellMap, mean: Array, cov: Array, R: Array) ->
     """The maps' evidence about the offset around the Eq. 11 estimate ``(mean, cov)``; None when
     they never overlap by ``MIN_PAIRS`` cells (the AP-only answer stands)."""
     half = float(np.clip(3.0 * math.sqrt(float(np.linalg.eigvalsh(cov)[-1])), HALF_MIN, HALF_MAX))
-    xs = np.linspace(-half, half, GRID)
-    gx, gy = np.meshgrid(xs, xs)
-    offsets = np.column_stack([gx.ravel(), gy.ravel()]) + mean
-    llr, pairs = log_likelihood_ratio(own, peer, offsets, R)
+    d = np.linspace(-half, half, GRID)
+    xs, ys = d + mean[0], d + mean[1]
+    llr, pairs = log_likelihood_ratio(own, peer, xs, ys, R)
     if pairs.max(initial=0) < MIN_PAIRS:
         return None
-    return Alignment(offsets, np.where(pairs >= MIN_PAIRS, llr, 0.0), float(xs[1] - xs[0]))
+    gx, gy = np.meshgrid(xs, ys)  # rows follow ys, as llr's
+    offsets = np.column_stack([gx.ravel(), gy.ravel()])
+    return Alignment(offsets, np.where(pairs >= MIN_PAIRS, llr, 0.0).ravel(), float(d[1] - d[0]))
