@@ -71,6 +71,11 @@ def make_config(ep: Endpoints) -> zenoh.Config:
             raise InputError(f"--zenoh-config: expected a valid zenoh config, got {exc}") from exc
     else:
         conf = zenoh.Config()
+        # zenoh's shared-memory transport puts every message above 3 KB in the sender's 16 MB pool,
+        # which every local receiver maps: at 50 robots the router and the logger held all 50
+        # pools (1 GB resident each) for no gain at our message sizes, and robots on their own
+        # hosts never share memory. A user's config file decides for itself.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     if ep.mode not in {"peer", "client", "router"}:
         raise InputError(f"mode: expected peer, client or router, got {ep.mode!r}")
     conf.insert_json5("mode", json.dumps(ep.mode))
