@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import heapq
 import io
+import itertools
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -59,7 +61,7 @@ def _natural(value: str) -> tuple[object, ...]:
     return tuple(int(p) if p.isdigit() else p for p in _DIGITS.split(value))
 
 
-def _fast_key(name: str, header: list[str]) -> Callable[[tuple[str, ...]], tuple[object, ...]]:
+def _fast_key(name: str, header: list[str]) -> Callable[[list[str]], tuple[object, ...]]:
     t, a = header.index("tick"), header.index(SORT_COLUMNS[name][1])
     if len(SORT_COLUMNS[name]) == 2:
         return lambda r: (int(r[t]), int(r[a][1:]))
@@ -69,29 +71,64 @@ def _fast_key(name: str, header: list[str]) -> Callable[[tuple[str, ...]], tuple
     return lambda r: (int(r[t]), int(r[a][1:]), r[b])
 
 
+CANON_CHUNK_ROWS = 100_000  # rows sorted in memory at once: canonical order in bounded memory at any run length
+SortKey = Callable[[list[str]], tuple[object, ...]]
+
+
+def _sorted_runs(path: Path, key: SortKey) -> tuple[list[str] | None, list[Path]]:
+    """The file's header and its whole rows cut into sorted runs of CANON_CHUNK_ROWS, each in a
+    temporary file beside it (a row torn by a killed writer has too few fields or a bad tick:
+    dropped). Raises ValueError if ``key`` does not apply to some row."""
+    runs: list[Path] = []
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                return None, []
+            while chunk := list(itertools.islice(reader, CANON_CHUNK_ROWS)):
+                chunk = [r for r in chunk if len(r) == len(header) and r[0].isdigit()]
+                chunk.sort(key=lambda r: (key(r), r))  # the whole row last: exact duplicates meet
+                runs.append(path.with_suffix(f".csv.run{len(runs)}"))
+                with runs[-1].open("w", newline="", encoding="utf-8") as out:
+                    csv.writer(out).writerows(chunk)
+    except BaseException:
+        for r in runs:
+            r.unlink(missing_ok=True)
+        raise
+    return header, runs
+
+
 def canonicalize(path: Path) -> int:
     """Rewrite one run-folder CSV in canonical order, dropping exact duplicate rows (a re-sent
-    message recorded twice); returns the number of data rows."""
+    message recorded twice); returns the number of data rows. An external merge sort: memory
+    stays bounded by CANON_CHUNK_ROWS rows whatever the file's size."""
     with path.open(newline="", encoding="utf-8") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        rows = list(reader)
+        header = next(csv.reader(f), None)
     if header is None:
         return 0
     idx = [header.index(c) for c in SORT_COLUMNS[path.name] if c in header]
-    # a row torn by a killed writer has too few fields (or a bad number): dropped
-    unique = [r for r in dict.fromkeys(map(tuple, rows)) if len(r) == len(header) and r[0].isdigit()]
-    try:  # the common case, fast: integer ticks, robot ids r<k>, then the AP id as text
-        unique.sort(key=_fast_key(path.name, header))
+    key: SortKey = _fast_key(path.name, header)  # integer ticks, robot ids r<k>, the AP id as text
+    try:
+        _, runs = _sorted_runs(path, key)
     except ValueError:  # anything else: natural order field by field
-        unique.sort(key=lambda r: [_natural(r[i]) for i in idx])
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        w.writerows(unique)
+        def key(r: list[str]) -> tuple[object, ...]:
+            return tuple(_natural(r[i]) for i in idx)
+        _, runs = _sorted_runs(path, key)
+    tmp, n, last = path.with_suffix(".csv.tmp"), 0, None
+    with contextlib.ExitStack() as stack:
+        readers = [csv.reader(stack.enter_context(r.open(newline="", encoding="utf-8"))) for r in runs]
+        with tmp.open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            for row in heapq.merge(*readers, key=lambda r: (key(r), r)):
+                if row != last:
+                    w.writerow(row)
+                    n, last = n + 1, row
+    for r in runs:
+        r.unlink()
     tmp.replace(path)
-    return len(unique)
+    return n
 
 
 def canonicalize_run(out: Path) -> None:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import random
 from pathlib import Path
+
+import pytest
 
 from swarm.inbox import Inbox
 from swarm.keys import KeySpace
@@ -22,6 +25,26 @@ def test_canonical_order_is_numeric_and_drops_exact_duplicates(tmp_path: Path) -
     ap.write_text("tick,robot,ap,x,y,var,cov_xx,cov_xy,cov_yy\n1,r0,b,0,0,1,1,0,1\n1,r0,a,0,0,1,1,0,1\n")
     canonicalize(ap)
     assert [line.split(",")[2] for line in ap.read_text().splitlines()[1:]] == ["a", "b"]
+
+
+@pytest.mark.parametrize("ap_ids", [("a", "b", "c"), ("ap-2", "ap-10", "x")])
+def test_external_sort_in_chunks_equals_sorting_in_memory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         ap_ids: tuple[str, ...]) -> None:
+    """Many sorted runs merged: the same rows, duplicates across chunks dropped, torn rows out."""
+    import swarm.runfiles as runfiles
+
+    rng = random.Random(4)
+    rows = [f"{t},r{r},{a},{t * 0.5},0,1,1,0,1" for t in range(40) for r in (0, 3, 12) for a in ap_ids]
+    lines = rows + rng.sample(rows, 30) + ["7,r3", "x,r1,a,0,0,1,1,0,1"]  # re-sent rows, torn rows
+    rng.shuffle(lines)
+    f = tmp_path / "ap_estimates.csv"
+    f.write_text("tick,robot,ap,x,y,var,cov_xx,cov_xy,cov_yy\n" + "\n".join(lines) + "\n")
+    monkeypatch.setattr(runfiles, "CANON_CHUNK_ROWS", 17)
+    assert canonicalize(f) == len(rows)
+    got = f.read_text().splitlines()[1:]
+    # ticks and robots as numbers, the AP id as text (as in memory)
+    assert got == sorted(rows, key=lambda r: (int(r.split(",")[0]), int(r.split(",")[1][1:]), r.split(",")[2]))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ap_estimates.csv"]  # no run files left
 
 
 def test_a_restarted_logger_appends_and_the_torn_row_is_dropped(tmp_path: Path) -> None:
@@ -112,3 +135,15 @@ def test_samples_lost_counts_published_samples_no_agent_learnt(tmp_path: Path) -
     (tmp_path / "sense.csv").write_text("tick,robot,ap,rssi,odom_x,odom_y,odom_theta,compass\n" + rows)
     assert samples_lost(tmp_path, {"r0": 7, "r1": 10}) == 3  # one sample a tick, whatever the APs
     assert samples_lost(tmp_path, {}) is None  # no agent left its stats: unknown, not zero
+
+
+def test_robot_names_of_a_recording_sort_naturally_in_chunks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import swarm.runfiles as runfiles
+
+    f = tmp_path / "truth.csv"
+    rows = [f"{t},{r},0,0,0" for t in (3, 1, 2) for r in ("tb2_10", "tb2_2", "tb2_0")]
+    f.write_text("tick,robot,x,y,theta\n" + "\n".join(rows + rows[:2]) + "\n")
+    monkeypatch.setattr(runfiles, "CANON_CHUNK_ROWS", 4)
+    assert canonicalize(f) == 9
+    got = [tuple(line.split(",")[:2]) for line in f.read_text().splitlines()[1:]]
+    assert got == [(str(t), r) for t in (1, 2, 3) for r in ("tb2_0", "tb2_2", "tb2_10")]
