@@ -102,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")
     b.add_argument("--scenarios", default=None,
                    help="accuracy: comma-separated scenario names from scenarios/ (default paper_3robots,realistic,"
-                        "three_aps); real: datasets (default ble-tracks,hgprl-lab)")
+                        "three_aps); real: datasets (default ble-tracks,hgprl-lab); load: only these scenarios' cases")
     b.add_argument("--variants", default=None,
                    help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle); "
                         "real: of ours,ours_no_alignment,paper,paper_wide,path_loss (default all)")

@@ -123,6 +123,7 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
     from swarm.experiments import bench_report as rep
     from swarm.experiments import bench_runs
 
+    asked = [n.strip() for n in scenarios.split(",") if n.strip()] if scenarios else None
     scenarios = scenarios or DEFAULT_SCENARIOS.get(exp, "paper_3robots")
     variants = variants or DEFAULT_VARIANTS.get(exp, "ours,paper,path_loss")
     if exp == "real":
@@ -174,7 +175,11 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
     elif exp == "load":
         from swarm.experiments import bench_load
 
-        bench_load.report(bench_load.run(folder, seeds), folder, _header(exp, seeds, (
+        cases = sorted({name for _, name, _ in bench_load.CASES})
+        if asked is not None and set(asked) - set(cases):
+            raise InputError(f"--scenarios: expected some of {cases}, got {asked}")
+        where = folder if asked is None else out / f"load-{'+'.join(asked)}"  # a subset: its own table
+        bench_load.report(bench_load.run(where, seeds, asked), where, _header(exp, seeds, (
             " Each trial is one `swarm run ... --set clock=realtime` alone on the machine; per-agent "
             "numbers come from the agents' own stats files (start-up excluded).")))
     elif exp == "ros2":

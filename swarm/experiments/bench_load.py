@@ -85,10 +85,13 @@ def _lockstep_rmse(sc: Any, out: Path) -> float:
     return float(json.loads(done.read_text())["rel_rmse_m"])
 
 
-def run(out: Path, seeds: list[int]) -> dict[str, list[dict[str, float]]]:
+def run(out: Path, seeds: list[int], scenarios: list[str] | None = None) -> dict[str, list[dict[str, float]]]:
+    """Every case (or those of the named ``scenarios``) for every seed."""
     res: dict[str, list[dict[str, float]]] = {}
     t0 = time.monotonic()
     for label, name, sets in CASES:
+        if scenarios is not None and name not in scenarios:
+            continue
         for seed in seeds:
             folder = out / "runs" / f"{name}{'-' + '-'.join(sets) if sets else ''}-s{seed}".replace("=", "_")
             before = psutil.cpu_times()

@@ -25,6 +25,11 @@ from tests.conftest import SCENARIOS
 pytestmark = pytest.mark.integration
 PAPER = SCENARIOS / "paper_3robots.yaml"
 SETS = ["ticks=60", "metrics.warmup_ticks=5"]
+# a round of every kind into every key each ROUND_S, the 1 MB one every HUGE_EVERY rounds: hostile
+# enough to exercise every check, not a flood that stalls a loaded 2-core machine past the
+# agents' 5 s peer deadline (a missed deadline changes the estimates, which this test compares)
+ROUND_S = 0.02
+HUGE_EVERY = 10
 KINDS = ("random", "empty", "huge", "nan", "version", "types", "other_robot", "replay")
 
 
@@ -77,13 +82,17 @@ class Fuzzer(threading.Thread):
         with zenoh.open(conf) as session:
             sub = session.declare_subscriber(self.keys.all_gossip,
                                              lambda s: self.replay.append(s.payload.to_bytes()))
+            rounds = 0
             while not self.stop.is_set():
                 for robot in self.robots:
                     for key in self._keys(robot):
                         for kind, payload in _payloads(rng, robot, self.replay[:-30]).items():
+                            if kind == "huge" and rounds % HUGE_EVERY:
+                                continue
                             session.put(key, payload)
                             self.sent[kind] += 1
-                time.sleep(0.02)
+                rounds += 1
+                time.sleep(ROUND_S)
             sub.undeclare()
 
 
@@ -107,6 +116,9 @@ def test_hostile_traffic_changes_nothing(tmp_path: Path) -> None:
     assert all(n > 0 for n in fuzzer.sent.values()), fuzzer.sent
     summary = json.loads((fuzzed / "summary.json").read_text())
     print("fuzz sent", fuzzer.sent, "messages", summary["messages"])
+    # estimates are compared byte for byte, which holds only if no tick waited past its deadline
+    assert json.loads((clean / "summary.json").read_text())["deadline_misses"] == 0
+    assert summary["deadline_misses"] == 0, "a peer deadline passed under the fuzz load: the machine stalled"
     assert summary["messages"]["rejected"] > 100, summary["messages"]
     assert summary["ticks_completed"] == 60 and math.isfinite(summary["rel_rmse_m"])
     for name in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
