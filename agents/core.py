@@ -417,7 +417,9 @@ class AgentCore:
         drawn from older maps keeps serving while it covers the Eq. 11 mean, else the fix stands."""
         if self.own_map is None:
             return fixes
-        todo: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, CellMap]]] = {}
+        # per peer: (frame rotation angle, R p_j, Eq. 11 offset, its map): plain floats, since this
+        # runs for every peer whose gossip is new (arrays only where a grid is redrawn)
+        todo: dict[str, tuple[float, tuple[float, float], tuple[float, float], tuple[int, CellMap]]] = {}
         stale: list[tuple[int, int, str]] = []
         out = dict(fixes)
         for rid, fix in fixes.items():
@@ -430,10 +432,11 @@ class AgentCore:
                 out[rid] = memo[2]  # the same fix on the same grid
                 continue
             g = gossip[rid]
-            R = rot(g.frame_heading - self.heading.mean)
-            pj = R @ np.array([g.pose.x, g.pose.y])
-            mean = np.array(fix.position) - pj
-            todo[rid] = (R, pj, mean, np.array(fix.cov), peer)
+            phi = g.frame_heading - self.heading.mean
+            co, si = math.cos(phi), math.sin(phi)
+            pj = (co * g.pose.x - si * g.pose.y, si * g.pose.x + co * g.pose.y)
+            mean = (fix.position[0] - pj[0], fix.position[1] - pj[1])
+            todo[rid] = (phi, pj, mean, peer)
             if hit is None or (hit.peer_map_tick, hit.own_map_tick) != (peer[0], self.own_map_tick) or (
                     hit.grid is not None and not hit.grid.covers(mean)):
                 stale.append((-1 if hit is None else hit.tick, _robot_index(rid), rid))
@@ -443,25 +446,27 @@ class AgentCore:
         redraw = min(len(stale), int(self._align_tokens))
         self._align_tokens -= redraw
         for _, _, rid in stale[:redraw]:
-            R, _, mean, cov, (peer_tick, cm) = todo[rid]
-            self._aligned[rid] = Aligned(peer_tick, self.own_map_tick, alignment(self.own_map, cm, mean, cov, R), tick)
+            phi, _, mean, (peer_tick, cm) = todo[rid]
+            grid = alignment(self.own_map, cm, np.array(mean), np.array(fixes[rid].cov), rot(phi))
+            self._aligned[rid] = Aligned(peer_tick, self.own_map_tick, grid, tick)
         waiting = {rid for _, _, rid in stale[redraw:]}
-        for rid, (_, pj, mean, cov, _) in todo.items():
+        for rid, (_, pj, mean, _) in todo.items():
             hit = self._aligned.get(rid)
             if hit is not None and hit.grid is not None and hit.grid.covers(mean):
-                out[rid] = aligned_fix(hit.grid, fixes[rid], pj, self._offset_posterior(rid, hit.grid, mean, cov))
+                post = self._offset_posterior(rid, hit.grid, mean, fixes[rid].cov)
+                out[rid] = aligned_fix(hit.grid, fixes[rid], np.array(pj), post)
             if hit is not None and rid not in waiting:  # a grid still to redraw is checked again
                 self._align_memo[rid] = (fixes[rid], hit, out[rid])
         return out
 
-    def _offset_posterior(self, rid: str, grid: Alignment, mean: np.ndarray,
-                          cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _offset_posterior(self, rid: str, grid: Alignment, mean: tuple[float, float],
+                          cov: tuple[tuple[float, float], tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
         """``grid.posterior(mean, cov)``, remembered per peer: the Eq. 11 offset changes only when
         an AP estimate does, not with every step of the peer."""
-        key = (*np.round(mean, OFFSET_KEY_DECIMALS), *np.round(cov, OFFSET_KEY_DECIMALS).ravel())
+        key = tuple(round(v, OFFSET_KEY_DECIMALS) for v in (*mean, *cov[0], *cov[1]))
         hit = self._offset_post.get(rid)
         if hit is None or hit[0] is not grid or hit[1] != key:
-            hit = self._offset_post[rid] = (grid, key, grid.posterior(mean, cov))
+            hit = self._offset_post[rid] = (grid, key, grid.posterior(np.array(mean), np.array(cov)))
         return hit[2]
 
     # ---------------------------------------------------------------- peers

@@ -147,10 +147,10 @@ class Alignment:
     step: float
 
     @cached_property
-    def _central(self) -> tuple[Array, Array]:
+    def _central(self) -> tuple[float, float, float, float]:
         lo, hi = self.offsets.min(0), self.offsets.max(0)
         q = (hi - lo) / 4
-        return lo + q, hi - q
+        return float(lo[0] + q[0]), float(lo[1] + q[1]), float(hi[0] - q[0]), float(hi[1] - q[1])
 
     def posterior(self, mean: Array, cov: Array) -> tuple[Array, Array]:
         """Mean and covariance of ``N(t; mean, cov) * exp(llr(t))`` on the grid."""
@@ -163,10 +163,10 @@ class Alignment:
         c = (w[:, None] * e).T @ e + np.eye(2) * self.step**2 / 12.0  # grid quantization
         return m, 0.5 * (c + c.T)
 
-    def covers(self, mean: Array) -> bool:
+    def covers(self, mean: Array | tuple[float, float]) -> bool:
         """Whether ``mean`` lies in the grid's central half (else the grid must be redrawn)."""
-        lo, hi = self._central
-        return bool(np.all(mean >= lo) and np.all(mean <= hi))
+        x0, y0, x1, y1 = self._central
+        return bool(x0 <= mean[0] <= x1 and y0 <= mean[1] <= y1)
 
 
 def aligned_fix(grid: Alignment | None, fix: RelativeFix, shift: Array,
