@@ -604,7 +604,7 @@ class AgentCore:
                     misfits[rid] = v
             if len(misfits) < MIN_JUDGED:
                 continue
-            judged.update(misfits)
+            judged.update(misfits.keys())  # one count per AP judged (a mapping would add its values)
             med = float(np.median(list(misfits.values())))
             for rid, v in misfit_outliers(misfits).items():
                 failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
