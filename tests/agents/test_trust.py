@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from agents.core import AgentCore
 from swarm.experiments.offline import simulate
 from swarm.faults import REPLAY_LAG_TICKS
@@ -67,9 +69,9 @@ def test_a_byzantine_robot_shifts_its_ap_estimates_as_they_leave() -> None:
             assert abs(g.channel["ap0"].d0 - h.channel["ap0"].d0 - 20.0) < 1e-2  # type: ignore[index]
 
 
-def _named(lie: str) -> dict[str, list[str]]:
+def _named(lie: str, seed: int = 3) -> dict[str, list[str]]:
     """Who named whom in a seeded offline run of scenarios/byzantine.yaml with r4 lying."""
-    sc = load_scenario(SCENARIOS / "byzantine.yaml", ["seed=3", "ticks=200", "faults.byzantine.robot=r4", lie])
+    sc = load_scenario(SCENARIOS / "byzantine.yaml", [f"seed={seed}", "ticks=200", "faults.byzantine.robot=r4", lie])
     return simulate(sc).suspects
 
 
@@ -78,8 +80,9 @@ def test_a_d0_liar_is_named_by_every_honest_robot_and_nobody_else_is() -> None:
                                                            "r4": []}
 
 
-def test_an_ap_liar_is_named_by_every_honest_robot_and_nobody_else_is() -> None:
-    assert _named("faults.byzantine.ap_offset_m=3.0") == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"],
+@pytest.mark.parametrize("seed", [3, 4])  # 4: only the AP-claim check can tell (its level gap is 5 dB)
+def test_an_ap_liar_is_named_by_every_honest_robot_and_nobody_else_is(seed: int) -> None:
+    assert _named("faults.byzantine.ap_offset_m=3.0", seed) == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"],
                                                          "r4": []}
 
 
