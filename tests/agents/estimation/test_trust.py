@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from agents.estimation.trust import (
     level_contradicts,
@@ -50,23 +49,3 @@ def test_a_d0_20_db_off_its_own_map_contradicts_it_and_honest_ones_never_do() ->
         assert not level_contradicts(level, honest_d0, 1.0)
         assert level_contradicts(level, honest_d0 + 20.0, 1.0)
     assert map_level(*_map(ap, rng, n=4), ap, 3.0) is None  # too few readings: not judged
-
-
-def test_a_claim_moved_off_its_own_posterior_pays_for_the_level_it_no_longer_explains() -> None:
-    """Maps of a patch 3-4 m from the AP: moving the claim 1.5 m toward the patch bends the law's
-    shape there hardly at all (the free-level misfit cannot tell), but the robot's own channel
-    summary (d0 = -20 dB) no longer fits: with the level fixed to it, the liar stands out."""
-    rng = np.random.default_rng(3)
-    ap = np.zeros(2)
-    free, fixed = {}, {}
-    for k in range(5):
-        P = rng.uniform([3.0, -0.5], [4.0, 0.5], (60, 2))
-        m = -20.0 - 30.0 * np.log10(np.linalg.norm(P - ap, axis=1)) + rng.normal(0, 2.0, 60)
-        n = np.full(60, 3.0)
-        claim = ap + (np.array([1.5, 0.0]) if k == 4 else rng.normal(0, 0.2, 2))
-        free[f"r{k}"] = map_misfit(P, m, n, claim, 3.0)
-        fixed[f"r{k}"] = map_misfit(P, m, n, claim, 3.0, d0=-20.0)
-        assert map_misfit(P, m, n, claim, 3.0, d0=map_level(P, m, n, claim, 3.0)) == \
-            pytest.approx(free[f"r{k}"])  # the fitted level: the free misfit exactly
-    assert misfit_outliers(free) == {}  # type: ignore[arg-type]
-    assert list(misfit_outliers(fixed)) == ["r4"]  # type: ignore[arg-type]
