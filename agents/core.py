@@ -584,23 +584,15 @@ class AgentCore:
             f = self.fixes.get(ap)
             if f is None or not f.ready:
                 continue
-            own = f.posterior.own_beta.mean if f.posterior is not None else None
-            eta = float((own if own is not None else BASE_PRIOR.mean)[1])
-            # only confident claims are judged: a robot that says it does not know is not lying;
-            # each with its own channel summary (d0, eta) where it gossips one, else the level free
-            claims: dict[str, tuple[CellMap, np.ndarray, float | None, float]] = {}
-            if f.var <= CLAIM_MAX_VAR:
-                claims[self.robot] = (self.own_map, np.array([f.x, f.y]), *(
-                    (float(own[0]), float(own[1])) if own is not None else (None, eta)))
-            for rid, (_, cm) in maps.items():
-                g = gossip[rid]
-                if (e := g.ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR:
-                    c = g.channel.get(ap) if g.channel else None
-                    claims[rid] = (cm, np.array([e.x, e.y]), *((c.d0, c.eta) if c is not None else (None, eta)))
+            eta = float((f.posterior.own_beta if f.posterior is not None else BASE_PRIOR).mean[1])
+            # only confident claims are judged: a robot that says it does not know is not lying
+            claims = {self.robot: (self.own_map, np.array([f.x, f.y]))} if f.var <= CLAIM_MAX_VAR else {}
+            claims |= {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
+                       if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
             misfits = {}
-            for rid, (cm, at, d0, eta_r) in claims.items():
+            for rid, (cm, at) in claims.items():
                 if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],
-                                                     at, eta_r, d0)) is not None:
+                                                     at, eta)) is not None:
                     misfits[rid] = v
             if len(misfits) < MIN_JUDGED:
                 continue

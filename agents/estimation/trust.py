@@ -7,12 +7,11 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
   radio, one set of readings: no radio offset between them); a d0 20 dB off is caught from the
   first summary on, before the other peers' summaries are sharp enough to judge it.
 * **AP claim against the peer's own map** (:func:`map_misfit`): a peer's map summary (mean RSSI
-  per cell, its frame) must be explained by its own AP estimate and its own channel summary
-  through the log-distance law about as well as every robot's map is by its own; a robot that
-  claims an AP metres from where its own readings put it stands out against the median robot
-  (:func:`misfit_outliers`), real buildings' misfits included, since every robot suffers them
-  alike; the agent names a peer only when most of the APs judged say so (real radio breaks the
-  law near one AP or another).
+  per cell, its frame) must be explained by its own AP estimate through the log-distance law about
+  as well as every robot's map is by its own estimate; a robot that claims an AP metres from where
+  its own readings put it stands out against the median robot (:func:`misfit_outliers`), real
+  buildings' misfits included, since every robot suffers them alike; the agent names a peer only
+  when most of the APs judged say so (real radio breaks the law near one AP or another).
 """
 
 from __future__ import annotations
@@ -44,15 +43,14 @@ def _levels(P: Array, m: Array, n: Array, ap: Array, eta: float) -> tuple[Array,
     return m[ok] + 10.0 * eta * np.log10(d), n[ok] / n[ok].sum()
 
 
-def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float, d0: float | None = None) -> float | None:
-    """Weighted RMS (dB) of a map's cell means about the log-distance law from ``ap`` with path
-    loss exponent ``eta`` and level ``d0``: the robot's own channel summary, so a claim moved off
-    the robot's own posterior pays for the level it no longer explains; without ``d0`` the level
-    is fitted (a std). None when the map holds too few readings of the AP."""
+def map_misfit(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
+    """Weighted std (dB) of a map's cell means about the log-distance law from ``ap`` with path
+    loss exponent ``eta`` (its level fitted: d0 and the radio's offset do not matter); None when
+    the map holds too few readings of the AP."""
     if (lv := _levels(P, m, n, ap, eta)) is None:
         return None
     r, w = lv
-    return float(np.sqrt(w @ (r - (w @ r if d0 is None else d0)) ** 2))
+    return float(np.sqrt(w @ (r - w @ r) ** 2))
 
 
 def map_level(P: Array, m: Array, n: Array, ap: Array, eta: float) -> float | None:
