@@ -24,7 +24,10 @@ from tests.conftest import SCENARIOS
 
 pytestmark = pytest.mark.integration
 PAPER = SCENARIOS / "paper_3robots.yaml"
-SETS = ["ticks=60", "metrics.warmup_ticks=5"]
+# long enough that the fuzzer's session (opened once the run's endpoint file exists) is sending
+# well before the end on a loaded machine: at 60 ticks it once had not sent a single message
+TICKS = 150
+SETS = [f"ticks={TICKS}", "metrics.warmup_ticks=5"]
 # a round of every kind into every key each ROUND_S, the 1 MB one every HUGE_EVERY rounds: hostile
 # enough to exercise every check, not a flood that stalls a loaded 2-core machine past the
 # agents' 5 s peer deadline (a missed deadline changes the estimates, which this test compares)
@@ -120,6 +123,6 @@ def test_hostile_traffic_changes_nothing(tmp_path: Path) -> None:
     assert json.loads((clean / "summary.json").read_text())["deadline_misses"] == 0
     assert summary["deadline_misses"] == 0, "a peer deadline passed under the fuzz load: the machine stalled"
     assert summary["messages"]["rejected"] > 100, summary["messages"]
-    assert summary["ticks_completed"] == 60 and math.isfinite(summary["rel_rmse_m"])
+    assert summary["ticks_completed"] == TICKS and math.isfinite(summary["rel_rmse_m"])
     for name in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
         assert (fuzzed / name).read_bytes() == (clean / name).read_bytes(), name
