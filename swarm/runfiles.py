@@ -75,28 +75,29 @@ CANON_CHUNK_ROWS = 100_000  # rows sorted in memory at once: canonical order in 
 SortKey = Callable[[list[str]], tuple[object, ...]]
 
 
-def _sorted_runs(path: Path, key: SortKey) -> tuple[list[str] | None, list[Path]]:
-    """The file's header and its whole rows cut into sorted runs of CANON_CHUNK_ROWS, each in a
-    temporary file beside it (a row torn by a killed writer has too few fields or a bad tick:
-    dropped). Raises ValueError if ``key`` does not apply to some row."""
+def _sorted_runs(path: Path, width: int, key: SortKey) -> tuple[list[Path], list[list[str]]]:
+    """The file's rows after its header cut into runs of CANON_CHUNK_ROWS, each sorted: every run
+    but the last in a temporary file beside it, the last (for most files the only one) kept in
+    memory. A row torn by a killed writer (fewer than ``width`` fields, or a bad tick) is dropped.
+    Raises ValueError if ``key`` does not apply to some row."""
     runs: list[Path] = []
+    tail: list[list[str]] = []
     try:
         with path.open(newline="", encoding="utf-8") as f:
             reader = csv.reader(f)
-            header = next(reader, None)
-            if header is None:
-                return None, []
+            next(reader, None)
             while chunk := list(itertools.islice(reader, CANON_CHUNK_ROWS)):
-                chunk = [r for r in chunk if len(r) == len(header) and r[0].isdigit()]
-                chunk.sort(key=lambda r: (key(r), r))  # the whole row last: exact duplicates meet
-                runs.append(path.with_suffix(f".csv.run{len(runs)}"))
-                with runs[-1].open("w", newline="", encoding="utf-8") as out:
-                    csv.writer(out).writerows(chunk)
+                if tail:  # a run before the last: to its file
+                    runs.append(path.with_suffix(f".csv.run{len(runs)}"))
+                    with runs[-1].open("w", newline="", encoding="utf-8") as out:
+                        csv.writer(out).writerows(tail)
+                tail = [r for r in chunk if len(r) == width and r[0].isdigit()]
+                tail.sort(key=lambda r: (key(r), r))  # the whole row last: exact duplicates meet
     except BaseException:
         for r in runs:
             r.unlink(missing_ok=True)
         raise
-    return header, runs
+    return runs, tail
 
 
 def canonicalize(path: Path) -> int:
@@ -110,18 +111,18 @@ def canonicalize(path: Path) -> int:
     idx = [header.index(c) for c in SORT_COLUMNS[path.name] if c in header]
     key: SortKey = _fast_key(path.name, header)  # integer ticks, robot ids r<k>, the AP id as text
     try:
-        _, runs = _sorted_runs(path, key)
+        runs, tail = _sorted_runs(path, len(header), key)
     except ValueError:  # anything else: natural order field by field
         def key(r: list[str]) -> tuple[object, ...]:
             return tuple(_natural(r[i]) for i in idx)
-        _, runs = _sorted_runs(path, key)
+        runs, tail = _sorted_runs(path, len(header), key)
     tmp, n, last = path.with_suffix(".csv.tmp"), 0, None
     with contextlib.ExitStack() as stack:
         readers = [csv.reader(stack.enter_context(r.open(newline="", encoding="utf-8"))) for r in runs]
         with tmp.open("w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(header)
-            for row in heapq.merge(*readers, key=lambda r: (key(r), r)):
+            for row in heapq.merge(*readers, tail, key=lambda r: (key(r), r)):
                 if row != last:
                     w.writerow(row)
                     n, last = n + 1, row

@@ -18,7 +18,6 @@ value (never below 1): consistent estimates keep the product, inconsistent ones 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,9 +40,6 @@ def inside95(dx: float, dy: float, xx: float, xy: float, yy: float) -> bool:
 
 def rot(phi: float | Array) -> Array:
     """R(phi), shape ``phi.shape + (2, 2)``."""
-    if isinstance(phi, float | int):  # the hot path (every peer, every tick): no stacking
-        co, si = math.cos(phi), math.sin(phi)
-        return np.array([[co, -si], [si, co]])
     c, s = np.cos(phi), np.sin(phi)
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
