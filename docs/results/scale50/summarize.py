@@ -1,35 +1,24 @@
-"""One line set per real-time run folder: the issue's 50-robot numbers (section 15 of RESULTS).
+"""One real-time run folder's numbers for RESULTS section 15 (the issue's 50-robot targets).
 
-    python docs/results/scale50/summarize.py RUN_FOLDER
+    PYTHONPATH=. python docs/results/scale50/summarize.py RUN_FOLDER
 
-coverage, relative RMSE, cycle percentiles, overruns and skipped agent-ticks from summary.json;
-agent CPU per agent-tick after start-up (cpu_run_s over ticks + skipped ticks, mean over agents),
-refit worker CPU per tick and the main thread's parts per estimated tick from the agents' stats
-files; peak RSS per process (ru_maxrss).
+``swarm bench load``'s row of the run (:func:`swarm.experiments.bench_load.record`: coverage,
+cycle percentiles, overruns, agent CPU per agent-tick after start-up and its parts, peak RSS),
+plus what that row leaves out: the router's peak RSS and the agents' start-up CPU (mean).
 """
 
-import glob
 import json
-import statistics as st
+import statistics
 import sys
+from pathlib import Path
 
-d = sys.argv[1]
-s = json.load(open(d + "/summary.json"))
-A = [json.load(open(f)) for f in sorted(glob.glob(d + "/logs/agent-*.stats.json"))]
-print("coverage", round(s["rel_coverage"], 3), "rmse", round(s["rel_rmse_m"], 3),
-      "cycle", {k: round(v) for k, v in s["cycle_ms"].items()},
-      "overruns", s["overruns"], "skipped", s["skipped_ticks"])
-per_tick = [a["cpu_run_s"] * 1e3 / max(1, a["ticks"] + a["skipped_ticks"]) for a in A]
-print("cpu_run ms/tick", round(st.mean(per_tick), 3),
-      "refit", round(st.mean(a["refit_cpu_ms_total"] / s["ticks"] for a in A), 3),
-      "startup cpu s", round(st.mean(a["cpu_s"] - a["cpu_run_s"] for a in A), 3))
-parts: dict[str, float] = {}
-for a in A:
-    for k, v in a.get("cpu_parts_ms", {}).items():
-        parts[k] = parts.get(k, 0) + v / max(1, a["ticks"]) / len(A)
-print({k: round(v, 3) for k, v in parts.items()})
-r = s["rss_mb"]
-print("rss agent max", max(v for k, v in r.items() if k.startswith("agent")),
-      {k: v for k, v in r.items() if not k.startswith("agent")})
-print("startup_s", s.get("startup_s"),
-      "cpu", {k: round(v, 1) for k, v in s["cpu_s"].items() if not k.startswith("agent")})
+from swarm.experiments.bench_load import _agents, record
+from swarm.scenario import load_scenario
+
+run = Path(sys.argv[1])
+summary = json.loads((run / "summary.json").read_text())
+summary["dt"] = load_scenario(run / "scenario.yaml").dt
+row = record(run, summary, float("nan"))  # how busy the machine was is not known afterwards
+row["router_rss_mb"] = summary["rss_mb"].get("router", float("nan"))
+row["agent_startup_cpu_s"] = statistics.mean(a["cpu_s"] - a["cpu_run_s"] for a in _agents(run))
+print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, indent=1))
