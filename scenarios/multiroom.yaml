@@ -43,8 +43,6 @@ agent:
   behavior: random_walk
   warmup_samples: 10
   # the one default estimator: no building settings (docs/RESULTS.md, section 11)
-  gp: {kernel: rbf, mean: bayes, max_samples: 300, retrain_every: 10}
-  hgp: {levels: 4, resolutions: [0.1, 0.05, 0.025, 0.0125], grid: 30}
 metrics: {warmup_ticks: 30}
 network:
   listen: ["tcp/127.0.0.1:0"]

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 from swarm.cli import main
 from swarm.errors import ScenarioError
@@ -18,6 +19,13 @@ def test_every_scenario_validates(path) -> None:
     sc = load_scenario(path)
     assert sc.name
     assert parse_scenario(sc.to_yaml()) == sc  # the resolved scenario is itself valid
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.name)
+def test_no_scenario_carries_estimator_settings(path) -> None:
+    """Issue #20: one default estimator everywhere; a shipped scenario states its world, not a fit."""
+    agent = yaml.safe_load(path.read_text()).get("agent") or {}
+    assert not {"gp", "hgp"} & set(agent), f"{path.name}: agent.{sorted({'gp', 'hgp'} & set(agent))}"
 
 
 def test_defaults_are_the_papers() -> None:
