@@ -99,13 +99,15 @@ def build_parser() -> argparse.ArgumentParser:
                                           "real", "ros2", "byzantine", "all"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--trials", type=int)
-    b.add_argument("--ticks", type=int, help="relative/accuracy: run length (default: the scenario's)")
+    b.add_argument("--ticks", type=int,
+                   help="relative/accuracy: run length (default: the scenario's); scalability: 900")
     b.add_argument("--scenarios", default=None,
                    help="accuracy: comma-separated scenario names from scenarios/ (default paper_3robots,realistic,"
                         "three_aps); real: datasets (default ble-tracks,hgprl-lab); load: only these scenarios' cases")
     b.add_argument("--variants", default=None,
                    help="relative/accuracy: which of ours,paper,path_loss to run (ours always, for the oracle); "
-                        "real: of ours,ours_no_alignment,paper,paper_wide,path_loss (default all)")
+                        "real: of ours,ours_no_alignment,paper,paper_wide,path_loss (default all); "
+                        "scalability: of explore,random_walk (default explore)")
     b.add_argument("--out", type=Path, default=Path("results"))
     ce = sub.add_parser("certs", help="a CA and per-node certificates for mutual TLS")
     cs = ce.add_subparsers(dest="certs_command", required=True, parser_class=_Parser)

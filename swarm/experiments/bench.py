@@ -102,7 +102,7 @@ def format_core(res: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 3, "rendezvous": 5, "load": 1, "ros2": 3,
+DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 5, "rendezvous": 5, "load": 1, "ros2": 3,
                   "byzantine": 10}
 
 
@@ -115,7 +115,7 @@ def _header(exp: str, seeds: list[int], extra: str = "") -> str:
 
 
 DEFAULT_SCENARIOS = {"accuracy": "paper_3robots,realistic,three_aps", "real": "ble-tracks,hgprl-lab"}
-DEFAULT_VARIANTS = {"real": "ours,ours_no_alignment,paper,paper_wide,path_loss"}
+DEFAULT_VARIANTS = {"real": "ours,ours_no_alignment,paper,paper_wide,path_loss", "scalability": "explore"}
 
 
 def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = None,
@@ -168,10 +168,16 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
         if exp == "relative":
             rep.plot_vs_noise(res, out / tag)
     elif exp == "scalability":
-        rep.report_scalability(bench_runs.scalability(folder, seeds), folder,
-                               _header(exp, seeds, " Each trial is one `swarm run` of `scenarios/scale_*.yaml`; "
-                                       "HGP and the dense whole-arena search are timed side by side on one GP "
-                                       "refit from r0's samples of that run."))
+        chosen = [v.strip() for v in variants.split(",") if v.strip()]
+        if set(chosen) - set(bench_runs.SCALE_VARIANTS):
+            raise InputError(f"--variants: expected some of {sorted(bench_runs.SCALE_VARIANTS)}, got {chosen}")
+        n_ticks = ticks or bench_runs.SCALE_TICKS
+        res = bench_runs.scalability(folder, seeds, chosen, n_ticks)
+        rep.report_scalability(res, folder, _header(exp, seeds, (
+            f" Each trial is one in-process lockstep run (the same estimates as `swarm run`) of "
+            f"`scenarios/scale_*.yaml` with `--set seed=S ticks={n_ticks} agent.behavior=B`; robots start "
+            "with no data and learn online. The paper's numbers come from GPs pretrained over each "
+            "robot's whole area.")), bench_runs.PAPER_TABLE_III_M)
     elif exp == "load":
         from swarm.experiments import bench_load
 

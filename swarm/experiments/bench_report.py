@@ -132,31 +132,36 @@ def report_accuracy(res: dict[str, dict[str, Records]], out: Path, header: str) 
 
 
 # ------------------------------------------------------------------ experiment 3
-def report_scalability(res: dict[str, dict[str, Records]], out: Path, header: str) -> None:
+def report_scalability(res: dict[str, dict[str, Records]], out: Path, header: str,
+                       paper_m: dict[str, float]) -> None:
+    """Table III online: the last-10 % relative RMSE per coordinate (the paper's metric) beside the
+    paper's pretrained numbers, with the Euclidean errors and the 95 % coverage."""
     rows = []
     for name, by in res.items():
-        for mean, recs in by.items():
-            ratio = [d / h for d, h in zip(col(recs, "dense_side_ms"), col(recs, "hgp_side_ms"), strict=True)]
-            rows.append([name.removeprefix("scale_"), mean, ms(col(recs, "rmse_m")), ms(col(recs, "ale_m")),
-                         med(col(recs, "cycle_p50_ms")), med(col(recs, "hgp_side_ms")),
-                         med(col(recs, "dense_side_ms"), 1), med(ratio, 0), med(col(recs, "wall_s"), 0),
+        for v, recs in by.items():
+            per = [r / math.sqrt(2.0) for r in col(recs, "rmse_final_m")]
+            rows.append([name.removeprefix("scale_"), v, ms(per), f"{max(per):.3f}", f"{paper_m[name]:.3f}",
+                         f"{np.mean(per) / paper_m[name]:.2f}", f"{sum(x <= paper_m[name] for x in per)}/{len(per)}",
+                         ms(col(recs, "rmse_final_m")), ms(col(recs, "rmse_m")), ms(col(recs, "ale_m")),
+                         ms(col(recs, "ap_cov95")), ms(col(recs, "rel_cov95")), med(col(recs, "wall_s"), 0),
                          str(len(recs))])
-    t = table(["arena / robots", "GP mean", "rel. RMSE [m]", "AP error [m]", "cycle p50 [ms]", "HGP [ms]",
-               "dense whole arena [ms]", "dense / HGP", "wall [s]", "trials"], rows)
-    write(out, "Scalability", f"{header}\n\n{t}", res)
+    t = table(["arena / robots", "behaviour", "last 10% per coord. [m]", "worst seed", "paper (pretrained)",
+               "/ paper", "seeds <= paper", "last 10% Euclidean [m]", "all ticks Euclidean [m]",
+               "AP error [m]", "AP 95% coverage", "rel. 95% coverage", "wall [s]", "trials"], rows)
+    write(out, "Scalability (Table III online)", f"{header}\n\n{t}", res)
     plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(figsize=(6, 4))
     labels = [n.removeprefix("scale_") for n in res]
-    for mean in next(iter(res.values())):
-        ax[0].plot(labels, [np.mean(col(res[n][mean], "rmse_m")) for n in res], "o-", label=mean)
-        ax[1].plot(labels, [np.median(col(res[n][mean], "hgp_side_ms")) for n in res], "o-", label=f"HGP ({mean})")
-        ax[1].plot(labels, [np.median(col(res[n][mean], "dense_side_ms")) for n in res], "s--", label=f"dense ({mean})")
-    ax[0].set_ylabel("relative RMSE [m]")
-    ax[1].set_ylabel("search time [ms]")
-    ax[1].set_yscale("log")
-    for a in ax:
-        a.legend()
-        a.tick_params(axis="x", rotation=20)
+    ax.plot(labels, [paper_m[n] for n in res], "k--", label="paper (pretrained GPs)")
+    for v in next(iter(res.values())):
+        by_size = [[r / math.sqrt(2.0) for r in col(res[n][v], "rmse_final_m")] for n in res]
+        ax.plot(labels, [np.mean(seeds) for seeds in by_size], "o-", label=f"ours, {v} (mean)")
+        for label, seeds in zip(labels, by_size, strict=True):
+            ax.scatter([label] * len(seeds), seeds, s=10, alpha=0.5)
+    ax.set_ylabel("last-10 % relative RMSE per coordinate [m]")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.tick_params(axis="x", rotation=20)
     _save(plt, fig, out / "scalability.png")
 
 

@@ -3,8 +3,8 @@
 2. accuracy against the information limit (:func:`accuracy`; ``relative`` is its shadowing-noise
    sweep, paper Fig. 8): ours, the paper's method and the previous default beside the oracle, in
    in-process trials two at a time;
-3. scalability (paper Table III): RMSE and per-iteration time for the four arena/team sizes, with
-   a dense search's time over the whole arena measured beside HGP on the same GP;
+3. scalability (paper Table III online): the four arena/team sizes with robots that ``explore``,
+   900 ticks, last-10 % relative RMSE per coordinate beside the paper's pretrained numbers;
 4. rendezvous: success rate and final spread.
 
 Each trial runs with ``--set seed=S --set agent.gp.mean=M`` into ``<out>/runs/<tag>``, and the
@@ -25,15 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.estimation.gp import GaussianProcess
-from agents.estimation.hgp import grid_search, hgp_search
-from agents.estimation.mean import MeanName
 from swarm.errors import ProcessFailure
-from swarm.scenario import Scenario, load_scenario
+from swarm.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
-MEANS = ("constant", "path_loss")
 RENDEZVOUS_MEANS = ("constant", "bayes")  # the paper's, and ours (the default)
 NOISE_DB = (1, 2, 4, 6, 8)
 SCALE = ("scale_3x2_3robots", "scale_4x3_6robots", "scale_5x4_8robots", "scale_6x5_10robots")
@@ -174,49 +170,37 @@ def _progress(tag: str, t0: float) -> None:
     print(f"  {tag:<40} done at {time.monotonic() - t0:7.1f} s", file=sys.stderr, flush=True)
 
 
-def dense_vs_hgp_ms(run: Path, sc: Scenario, repeat: int = 3) -> tuple[float, float]:
-    """HGP and a dense whole-arena search (finest resolution), timed on one GP refit from r0's
-    samples of this run (``sense.csv``), side by side."""
-    X, y = [], []
-    with (run / "sense.csv").open() as f:
-        for r in csv.DictReader(f):
-            if r["robot"] == "r0":
-                X.append((float(r["odom_x"]), float(r["odom_y"])))
-                y.append(float(r["rssi"]))
-    # the bayes estimator searches no GP field: time the HGP on the path-loss GP's field instead
-    mean: MeanName = "path_loss" if sc.agent.gp.mean == "bayes" else sc.agent.gp.mean
-    gp = GaussianProcess(sc.agent.gp.kernel, mean, len(y)).fit(
-        np.array(X), np.array(y), rng=np.random.default_rng(sc.seed))
-    c = gp.mean_fn.source if gp.mean_fn.source is not None else np.array(X[-1])
-    res = tuple(sc.agent.hgp.resolutions)
-    half = 0.5 * max(sc.arena.x[1] - sc.arena.x[0], sc.arena.y[1] - sc.arena.y[0])
-
-    def best(fn: Any) -> float:
-        times = []
-        for _ in range(repeat):
-            t = time.perf_counter()
-            fn()
-            times.append((time.perf_counter() - t) * 1e3)
-        return min(times)
-
-    return (best(lambda: hgp_search(gp, c, res, sc.agent.hgp.grid)),
-            best(lambda: grid_search(gp, c, half, res[-1])))
+# Table III online: the paper's four arena / team sizes, robots that choose where to measure
+SCALE_TICKS = 900
+SCALE_VARIANTS = {"explore": ["agent.behavior=explore"], "random_walk": ["agent.behavior=random_walk"]}
+# the paper's Table III, HGP-RL with GPs pretrained over each robot's whole area: relative RMSE per
+# coordinate (its code's metric, Euclidean / sqrt 2), m
+PAPER_TABLE_III_M = {"scale_3x2_3robots": 0.073, "scale_4x3_6robots": 0.092,
+                     "scale_5x4_8robots": 0.103, "scale_6x5_10robots": 0.124}
 
 
-def scalability(out: Path, seeds: list[int]) -> dict[str, dict[str, list[dict[str, float]]]]:
-    res: dict[str, dict[str, list[dict[str, float]]]] = {}
+def scalability(out: Path, seeds: list[int], variants: list[str], ticks: int = SCALE_TICKS,
+                jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
+    """``{size: {variant: [record per seed]}}``: in-process lockstep trials (``swarm run``'s
+    estimates, tested), two at a time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    tasks = [(name, v, seed) for name in SCALE for v in variants for seed in seeds]
     t0 = time.monotonic()
-    for name in SCALE:
-        for mean in MEANS:
-            for seed in seeds:
-                tag = f"{name}-{mean}-s{seed}"
-                run = out / "runs" / tag
-                s = run_trial(SCENARIOS / f"{name}.yaml", run, [f"seed={seed}", f"agent.gp.mean={mean}"])
-                rec = _record(s)
-                sc = load_scenario(run / "scenario.yaml")
-                rec["hgp_side_ms"], rec["dense_side_ms"] = dense_vs_hgp_ms(run, sc)
-                res.setdefault(name, {}).setdefault(mean, []).append(rec)
-                _progress(tag, t0)
+
+    def run(task: tuple[str, str, int]) -> dict[str, float]:
+        name, v, seed = task
+        tag = f"{name}-t{ticks}-{v}-s{seed}"
+        rec = offline_trial(SCENARIOS / f"{name}.yaml", out / "runs" / tag,
+                            [f"seed={seed}", f"ticks={ticks}", *SCALE_VARIANTS[v]])
+        _progress(tag, t0)
+        return rec
+
+    with ThreadPoolExecutor(jobs) as ex:
+        recs = list(ex.map(run, tasks))
+    res: dict[str, dict[str, list[dict[str, float]]]] = {}
+    for (name, v, _), rec in zip(tasks, recs, strict=True):
+        res.setdefault(name, {}).setdefault(v, []).append(rec)
     return res
 
 
