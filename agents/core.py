@@ -60,6 +60,11 @@ MAP_LAG_TICKS = 3  # lockstep: a map summary published at tick t is used from ti
 MAP_CELL_BYTES = 16  # JSON bytes of a map cell's position, plus MAP_AP_BYTES per AP
 MAP_AP_BYTES = 12
 MAP_KEEP = 4  # map summaries kept per peer
+# Eq. 11 is reused while the frame heading moved less than this (1 mm per metre of offset; fixes
+# are centimetres wide) and its variance by less than 5 % (or 1e-8 rad^2)
+HEADING_TOL_RAD = 1e-3
+HEADING_VAR_TOL_REL = 0.05
+HEADING_VAR_TOL_ABS = 1e-8
 OFFSET_KEY_DECIMALS = 9  # an Eq. 11 offset's posterior is reused while its inputs agree to 1e-9
 # map alignment grids redrawn per second of run time at most (a token bucket of ALIGN_BURST, stalest
 # first): every map summary makes N - 1 grids stale, and a redraw is milliseconds
@@ -556,9 +561,11 @@ class AgentCore:
             return {}
         fixes, head = tuple(self.fixes.values()), (self.heading.mean, self.heading.var)
         memo_fixes, memo_head, memo = self._eq11_memo
-        if head != memo_head or len(fixes) != len(memo_fixes) or any(
+        if not _same_heading(head, memo_head) or len(fixes) != len(memo_fixes) or any(
                 a is not b for a, b in zip(fixes, memo_fixes, strict=True)):
             memo = {}
+        else:
+            head = memo_head  # the heading the memo's fixes were computed with
         new = {rid: g for rid, g in gossip.items() if rid not in memo or memo[rid][0] is not g}
         views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
                                 (g.pose.x, g.pose.y), g.frame_heading) for rid, g in new.items()}
@@ -674,6 +681,13 @@ class AgentCore:
 
     def close(self) -> None:
         self.estimator.close()
+
+
+def _same_heading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    """Frame headings (mean, variance) equal for Eq. 11: a running circular mean changes in its
+    last bits with every reading, which would recompute every peer's fix every tick."""
+    return len(a) == len(b) == 2 and abs(a[0] - b[0]) <= HEADING_TOL_RAD and (
+        abs(a[1] - b[1]) <= HEADING_VAR_TOL_REL * max(a[1], b[1]) + HEADING_VAR_TOL_ABS)
 
 
 def finite_fix(f: RelativeFix) -> bool:
