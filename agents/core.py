@@ -65,11 +65,16 @@ MAP_KEEP = 4  # map summaries kept per peer
 HEADING_TOL_RAD = 1e-3
 HEADING_VAR_TOL_REL = 0.05
 HEADING_VAR_TOL_ABS = 1e-8
+MISFIT_ETA_DECIMALS = 4  # a claim's misfit is reused while the judge's path loss exponent agrees to 1e-4
 OFFSET_KEY_DECIMALS = 9  # an Eq. 11 offset's posterior is reused while its inputs agree to 1e-9
 # map alignment grids redrawn per second of run time at most (a token bucket of ALIGN_BURST, stalest
 # first): every map summary makes N - 1 grids stale, and a redraw is milliseconds
 ALIGN_PER_S = 4.0
 ALIGN_BURST = 2.0
+# beyond this many peers the rate falls as 1 / (N - 1) (each peer's grid redrawn as often as at
+# ALIGN_FULL_PEERS + 1 robots in all): at 50 robots the redraws were a third of the agent's main
+# thread, and the alignment changed nothing there (lockstep, RESULTS section 15)
+ALIGN_FULL_PEERS = 10
 # map summary bytes an agent takes in per second from all its peers: above about 10 robots each
 # sender's budget shrinks below ``agent.alignment.bytes_per_s`` (map traffic grows as N^2)
 MAP_RECEIVE_BYTES_PER_S = 40_000.0
@@ -177,6 +182,7 @@ class AgentCore:
         self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
         self._aligned: dict[str, Aligned] = {}
         self._align_tokens, self._align_tick = ALIGN_BURST, 0  # the redraw budget (ALIGN_PER_S)
+        self._align_rate = ALIGN_PER_S * min(1.0, ALIGN_FULL_PEERS / max(1, scenario.robots.count - 1))
         self._eq11_memo: tuple[tuple[ApFix, ...], tuple[float, ...], dict[str, tuple[Gossip, RelativeFix | None]]] = (
             (), (), {})
         self._align_memo: dict[str, tuple[RelativeFix, Aligned, RelativeFix]] = {}  # per peer: (fix, grid, result)
@@ -185,6 +191,7 @@ class AgentCore:
         self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
         self.trust = TrustBook(robot)
         self._judged: tuple[tuple[str, int], ...] = ()  # the peers' map ticks last judged
+        self._misfits: dict[tuple[str, str], tuple[tuple[float, ...], CellMap, float | None]] = {}
         self.byzantine = (scenario.faults.byzantine if scenario.faults.byzantine is not None
                           and scenario.faults.byzantine.robot == robot else None)  # this agent lies (a test)
         ax, ay = scenario.arena.x, scenario.arena.y
@@ -446,7 +453,8 @@ class AgentCore:
                     hit.grid is not None and not hit.grid.covers(mean)):
                 stale.append((-1 if hit is None else hit.tick, _robot_index(rid), rid))
         stale.sort()
-        self._align_tokens = min(ALIGN_BURST, self._align_tokens + (tick - self._align_tick) * self.sc.dt * ALIGN_PER_S)
+        earned = (tick - self._align_tick) * self.sc.dt * self._align_rate
+        self._align_tokens = min(ALIGN_BURST, self._align_tokens + earned)
         self._align_tick = tick
         redraw = min(len(stale), int(self._align_tokens))
         self._align_tokens -= redraw
@@ -559,7 +567,8 @@ class AgentCore:
         if not me.ap:
             self._eq11_memo = ((), (), {})
             return {}
-        fixes, head = tuple(self.fixes.values()), (self.heading.mean, self.heading.var)
+        fixes = tuple(self.fixes.values())
+        head: tuple[float, ...] = (self.heading.mean, self.heading.var)
         memo_fixes, memo_head, memo = self._eq11_memo
         if not _same_heading(head, memo_head) or len(fixes) != len(memo_fixes) or any(
                 a is not b for a, b in zip(fixes, memo_fixes, strict=True)):
@@ -596,11 +605,8 @@ class AgentCore:
             claims = {self.robot: (self.own_map, np.array([f.x, f.y]))} if f.var <= CLAIM_MAX_VAR else {}
             claims |= {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
                        if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
-            misfits = {}
-            for rid, (cm, at) in claims.items():
-                if ap in cm.aps and (v := map_misfit(cm.P, cm.M[:, cm.aps.index(ap)], cm.N[:, cm.aps.index(ap)],
-                                                     at, eta)) is not None:
-                    misfits[rid] = v
+            misfits = {rid: v for rid, (cm, at) in claims.items()
+                       if ap in cm.aps and (v := self._misfit(rid, ap, cm, at, eta)) is not None}
             if len(misfits) < MIN_JUDGED:
                 continue
             judged.update(misfits.keys())  # one count per AP judged (a mapping would add its values)
@@ -611,6 +617,17 @@ class AgentCore:
             if rid != self.robot and len(why) > judged[rid] / 2:
                 self.trust.fail(rid, "ap_claim", f"AP estimates off its own map at {len(why)} of "
                                 f"{judged[rid]} APs: {'; '.join(why[:3])}")
+
+    def _misfit(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, eta: float) -> float | None:
+        """:func:`map_misfit`, remembered per (robot, AP) while the map, the claim and ``eta`` are
+        the same: at 50 robots some map is new almost every tick, and each judgement asks again for
+        every robot's claims."""
+        key = (float(at[0]), float(at[1]), round(eta, MISFIT_ETA_DECIMALS))
+        hit = self._misfits.get((rid, ap))
+        if hit is None or hit[0] != key or hit[1] is not cm:
+            k = cm.aps.index(ap)
+            hit = self._misfits[(rid, ap)] = (key, cm, map_misfit(cm.P, cm.M[:, k], cm.N[:, k], at, eta))
+        return hit[2]
 
     def _distrusted(self, rid: str, cov: Sym2) -> Sym2:
         """A peer named for an AP claim its own map contradicts: its Eq. 11 estimate says so (it may

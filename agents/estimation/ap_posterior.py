@@ -48,6 +48,10 @@ D_MIN = 0.05  # m: near-field clip of the log-distance model
 LOG_WINDOW = 12.0
 PRIOR_PATH_LOSS = 0.99  # prior probability of the log-distance model against "no path loss": radio does fade
 JITTER = 1e-9
+COVER = 0.95  # the reported ellipse's level
+Q95 = 5.991  # chi-square(2) 95 % quantile
+MASS_MIN_CELLS = 50.0  # effective number of grid cells (1 / sum w^2) for a resolved 95 % quantile
+MASS_SCALE = (0.25, 4.0)  # bounds of the covariance scale
 
 
 @dataclass(frozen=True)
@@ -67,11 +71,21 @@ BASE_PRIOR = Gaussian2(np.array([D0_PRIOR[0], ETA_PRIOR[0]]),
 
 @dataclass(frozen=True)
 class PriorBox:
-    """Uniform prior of the AP over a box: ``center +/- half`` along axes rotated by ``heading``."""
+    """Prior of the AP offset ``c = center + a - s`` along axes rotated by ``heading``, with ``a``
+    uniform within ``+/- half`` (where the AP may be) and ``s`` uniform within ``+/- start_half``
+    (where the robot may have started): per axis the convolution of two uniforms, a trapezoid.
+    ``start_half = 0`` is the uniform box ``center +/- half``.
+
+    A robot in a known arena has exactly this prior in its own frame: the AP lies in the arena,
+    and so does the start, wherever the path since then allows. A uniform box twice the arena's
+    size instead puts most of its mass where no AP can be, and a posterior that is still mostly
+    prior (4-8 dB of shadowing) reports ellipses that hold the truth far more than 95 % of the time.
+    """
 
     center: Array
     half: Array
     heading: float = 0.0
+    start_half: Array = field(default_factory=lambda: np.zeros(2))
 
     def _local(self, C: Array) -> Array:
         c, s = np.cos(self.heading), np.sin(self.heading)
@@ -79,19 +93,25 @@ class PriorBox:
         return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
 
     def log_density(self, C: Array) -> Array:
-        inside = (np.abs(self._local(C)) <= self.half + 1e-12).all(1)
-        return np.where(inside, -np.log(4.0 * self.half[0] * self.half[1]), -np.inf)
+        u = np.abs(self._local(C))
+        a, s = self.half, self.start_half
+        # per axis: the overlap of [u - a, u + a] with [-s, s], over the two widths (s = 0: uniform)
+        overlap = np.clip(np.minimum(u + a, s) - np.maximum(u - a, -s), 0.0, None)
+        dens = np.where(s > 0, overlap / np.maximum(4.0 * a * s, 1e-300),
+                        (u <= a + 1e-12) / (2.0 * a))
+        with np.errstate(divide="ignore"):
+            return np.log(dens).sum(1)
 
     def bounds(self) -> tuple[Array, Array]:
-        """Axis-aligned centre and half-size of the rotated box."""
+        """Axis-aligned centre and half-size of the rotated support."""
         c, s = abs(np.cos(self.heading)), abs(np.sin(self.heading))
-        hx, hy = self.half
+        hx, hy = self.half + self.start_half
         return self.center.copy(), np.array([c * hx + s * hy, s * hx + c * hy])
 
     def moments(self) -> Gaussian2:
         c, s = np.cos(self.heading), np.sin(self.heading)
         R = np.array([[c, -s], [s, c]])
-        return Gaussian2(self.center.copy(), R @ np.diag(self.half**2 / 3.0) @ R.T)
+        return Gaussian2(self.center.copy(), R @ np.diag((self.half**2 + self.start_half**2) / 3.0) @ R.T)
 
 
 # ----------------------------------------------------------------------------- noise models
@@ -289,6 +309,21 @@ def _moments(C: Array, w: Array, cell: Array) -> Gaussian2:
     return Gaussian2(m, 0.5 * (cov + cov.T))
 
 
+def _mass_matched(g: Gaussian2, C: Array, w: Array) -> Gaussian2:
+    """``g`` (the grid posterior's moments) with its covariance scaled so that its 95 % ellipse
+    holds 95 % of the grid posterior's mass. A posterior cut by the prior box is flatter than a
+    Gaussian: its moment-matched ellipse reaches past the box's corners and holds all of it
+    (coverage 1.00 at 4-8 dB of shadowing); a heavy-tailed one needs the opposite. Only for a
+    posterior spread over many cells (a peak within a few cells has no resolved quantile)."""
+    if 1.0 / float(np.sum(w * w)) < MASS_MIN_CELLS:
+        return g
+    d = C - g.mean
+    m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(g.cov), d)
+    order = np.argsort(m2)
+    q = float(m2[order][min(int(np.searchsorted(np.cumsum(w[order]), COVER)), len(w) - 1)])
+    return Gaussian2(g.mean, float(np.clip(q / Q95, MASS_SCALE[0], MASS_SCALE[1])) * g.cov)
+
+
 def _mix_beta(w: Array, mean: Array, cov: Array) -> Gaussian2:
     m = w @ mean
     d = mean - m
@@ -333,7 +368,7 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         tail = float(w[~inside].sum())
         log_outside = log_z + np.log(tail) if tail > 0 and np.isfinite(log_z) else -np.inf
         center, half = new_center, new_half
-    post = _moments(C, w, cell)
+    post = _mass_matched(_moments(C, w, cell), C, w)
     beta = _mix_beta(w, b_mean, b_cov)
     logp0, m0, c0 = _weights_given_c(cand, st, BASE_PRIOR)
     w0 = np.exp(logp0 - logp0.max()) * (logw > -np.inf)

@@ -78,7 +78,40 @@ def test_posterior_matches_brute_force_integration() -> None:
     mean = w @ C
     cov = ((C - mean).T * w) @ (C - mean)
     np.testing.assert_allclose(post.mean, mean, atol=0.01)
-    np.testing.assert_allclose(post.cov, cov, atol=0.02 * np.abs(cov).max() + 1e-4)
+    # the covariance has the brute-force one's shape, scaled until its 95 % ellipse holds 95 % of
+    # the posterior mass (a posterior cut by the box is no Gaussian)
+    s = np.trace(post.cov) / np.trace(cov)
+    np.testing.assert_allclose(post.cov, s * cov, atol=0.02 * s * np.abs(cov).max() + 1e-4)
+    d = C - post.mean
+    m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(post.cov), d)
+    assert w[m2 <= 5.991].sum() == pytest.approx(0.95, abs=0.01)
+
+
+def test_trapezoid_prior_is_the_convolution_of_the_ap_and_start_boxes() -> None:
+    """The arena prior (AP uniform in +/- half, start uniform in +/- start_half) against sampling
+    ``a - s``, rotated; its moments and its normalisation."""
+    box = PriorBox(np.array([0.3, -0.2]), np.array([1.5, 1.0]), 0.4, np.array([0.5, 0.8]))
+    rng = np.random.default_rng(5)
+    a = rng.uniform(-1, 1, (400_000, 2)) * box.half
+    st = rng.uniform(-1, 1, (400_000, 2)) * box.start_half
+    c, s = np.cos(box.heading), np.sin(box.heading)
+    local = a - st
+    D = box.center + np.column_stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]])
+    center, half = box.bounds()
+    xs = np.linspace(center[0] - half[0], center[0] + half[0], 241)
+    ys = np.linspace(center[1] - half[1], center[1] + half[1], 241)
+    gx, gy = np.meshgrid(xs, ys)
+    G = np.column_stack([gx.ravel(), gy.ravel()])
+    dens = np.exp(box.log_density(G))
+    assert dens.sum() * (xs[1] - xs[0]) * (ys[1] - ys[0]) == pytest.approx(1.0, abs=0.02)
+    bx, by = xs[::10], ys[::10]  # 24 x 24 bins of about 700 draws each
+    hist, _, _ = np.histogram2d(D[:, 1], D[:, 0], bins=[by, bx], density=True)
+    mx, my = np.meshgrid(0.5 * (bx[:-1] + bx[1:]), 0.5 * (by[:-1] + by[1:]))
+    mid = np.exp(box.log_density(np.column_stack([mx.ravel(), my.ravel()])))
+    assert np.abs(hist.ravel() - mid).max() < 0.15 * mid.max()
+    m = box.moments()
+    np.testing.assert_allclose(m.mean, D.mean(0), atol=0.01)
+    np.testing.assert_allclose(m.cov, np.cov(D.T), atol=0.01)
 
 
 def test_cell_noise_equals_dense() -> None:
