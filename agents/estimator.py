@@ -27,6 +27,7 @@ from agents.estimation.ap_posterior import (
     Gaussian2,
     PriorBox,
     ap_posterior,
+    arena_prior,
     log_distance,
 )
 from agents.estimation.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, fit_model
@@ -55,7 +56,6 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 # errors underestimates them (neighbouring blocks share their bias); 2 is what held the truth at
 # 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
 JACK_SCALE = 2.0
-START_MIN_FRAC = 0.25  # the start's range is at least this share of the arena (see _box)
 
 T = TypeVar("T")
 
@@ -115,20 +115,10 @@ def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hype
 
 
 def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
-    """The posterior with ``JACK_SCALE`` times the discrepancy added to its covariance: the part of
-    the jackknife spread the posterior does not already hold. Where the model holds, the spread
-    of the delete-one-block means is about the posterior's own covariance (adding all of it
-    widened model-true posteriors 1.7x in standard deviation at 4-8 dB of shadowing)."""
+    """The posterior with ``JACK_SCALE`` times the discrepancy spread added to its covariance."""
     if spread is None:
         return post
-    excess = psd_part(spread - post.cov)
-    return replace(post, cov=post.cov + JACK_SCALE * excess, discrepancy=JACK_SCALE * excess)
-
-
-def psd_part(S: Array) -> Array:
-    """The positive semi-definite part of a symmetric 2x2 matrix (negative eigenvalues set to 0)."""
-    vals, vecs = np.linalg.eigh(0.5 * (S + S.T))
-    return (vecs * np.maximum(vals, 0.0)) @ vecs.T
+    return replace(post, cov=post.cov + JACK_SCALE * spread, discrepancy=JACK_SCALE * spread)
 
 
 def _posterior(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
@@ -335,20 +325,10 @@ class RobotEstimator:
         return self.sample_sets[ap].X if self.is_bayes else self.gps[ap].X
 
     def _box(self) -> PriorBox:
-        """The AP's prior in the own frame (the start is the origin; the arena's axes are the
-        common reference's): the AP anywhere in the arena, the start wherever the path so far
-        leaves room for it (:class:`PriorBox`; merged samples sit inside the path: a little wider)."""
-        W = np.array(self.cfg.box_half)  # the arena's width and height
-        heading = -self.frame_heading
-        c, s = np.cos(heading), np.sin(heading)
-        P = np.vstack([np.zeros((1, 2)), *(ss.X for ss in self.sample_sets.values())])
-        local = np.column_stack([c * P[:, 0] + s * P[:, 1], -s * P[:, 0] + c * P[:, 1]])
-        lo, hi = local.min(0), local.max(0)
-        # a path wider than the arena (odometry drift, a loose arena): keep a start range anyway
-        start = np.maximum(W - (hi - lo), START_MIN_FRAC * W)
-        mid = 0.5 * (lo + hi)
-        center = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]])
-        return PriorBox(center, 0.5 * W, heading, 0.5 * start)
+        """The AP's prior in the own frame, from the path so far (merged samples sit inside the
+        path: a little wider)."""
+        return arena_prior(np.array(self.cfg.box_half), self.frame_heading,
+                           np.vstack([np.zeros((1, 2)), *(ss.X for ss in self.sample_sets.values())]))
 
     def _job(self, ap: str, gp: GaussianProcess, n: int) -> tuple[object, tuple[object, ...]]:
         if self.is_bayes:

@@ -43,7 +43,8 @@ log = logging.getLogger("agent")
 GIL_SWITCH_S = 0.001
 BATCH_MAX = 256  # messages taken from the inbox per loop turn
 LOCKSTEP_POLL_S = 0.001
-IDLE_POLL_S = 0.02
+IDLE_POLL_S = 0.1  # senses and the end mark wake the loop at once; gossip and maps wait in zenoh
+FEED_POLL_S = 0.02  # a ROS 2 feed's messages do not wake the loop: look at it this often
 
 
 @dataclass(frozen=True)
@@ -273,7 +274,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                     world.on_alive(up)
             # lockstep, waiting for the peers' gossip of a tick: poll it briskly
             busy = loop.pending is not None or (feed is not None and feed.pending > 0)
-            got = inbox.take(timeout=LOCKSTEP_POLL_S if busy else IDLE_POLL_S)
+            got = inbox.take(timeout=LOCKSTEP_POLL_S if busy else IDLE_POLL_S if feed is None else FEED_POLL_S)
             loop.cpu.mark(None)
             msgs = ([got] if got is not None else []) + inbox.take_ready(BATCH_MAX)
             if feed is not None:

@@ -52,6 +52,7 @@ COVER = 0.95  # the reported ellipse's level
 Q95 = 5.991  # chi-square(2) 95 % quantile
 MASS_MIN_CELLS = 50.0  # effective number of grid cells (1 / sum w^2) for a resolved 95 % quantile
 MASS_SCALE = (0.25, 4.0)  # bounds of the covariance scale
+START_MIN_FRAC = 0.25  # the start's range is at least this share of the arena (arena_prior)
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,22 @@ class PriorBox:
         c, s = np.cos(self.heading), np.sin(self.heading)
         R = np.array([[c, -s], [s, c]])
         return Gaussian2(self.center.copy(), R @ np.diag((self.half**2 + self.start_half**2) / 3.0) @ R.T)
+
+
+def arena_prior(arena: Array, frame_heading: float, path: Array) -> PriorBox:
+    """The AP's prior in a robot's own frame (its start is the origin) in an arena of width and
+    height ``arena``, axis-aligned with the common reference (own frame = common rotated by
+    ``frame_heading``): the AP anywhere in the arena, the start anywhere the ``path`` (own-frame
+    positions) leaves room for."""
+    heading = -frame_heading
+    c, s = np.cos(heading), np.sin(heading)
+    local = np.column_stack([c * path[:, 0] + s * path[:, 1], -s * path[:, 0] + c * path[:, 1]])
+    lo, hi = np.minimum(local.min(0), 0.0), np.maximum(local.max(0), 0.0)
+    # a path wider than the arena (odometry drift, a loose arena): keep a start range anyway
+    start = np.maximum(arena - (hi - lo), START_MIN_FRAC * arena)
+    mid = 0.5 * (lo + hi)
+    center = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]])
+    return PriorBox(center, 0.5 * arena, heading, 0.5 * start)
 
 
 # ----------------------------------------------------------------------------- noise models

@@ -3,8 +3,8 @@
 For every robot and AP it knows ``rssi_d0``, ``eta``, the shadowing field's law (independent 1 cm
 cells, or the exponential correlation), the multipath std and the quantization, and computes the
 exact posterior mean of the AP from the robot's samples in ``sense.csv`` up to each tick, with the
-robot's own prior box (what an online robot knows of where the AP may be). Eq. 11 on those means
-gives the relative estimates; errors use the same truth and ticks as :mod:`swarm.evaluation`.
+robot's own prior (``arena_prior``: what an online robot knows of where the AP may be). Eq. 11 on
+those means gives the relative estimates; errors use the same truth and ticks as :mod:`swarm.evaluation`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.estimation.ap_posterior import CellNoise, DenseNoise, Gaussian2, PriorBox, ap_posterior
+from agents.estimation.ap_posterior import CellNoise, DenseNoise, Gaussian2, ap_posterior, arena_prior
 from agents.estimation.kernels import sqdist
 from agents.estimation.relative import FrameView, locate_neighbor
 from sim_world.radio import CELL
@@ -87,7 +87,7 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
     fixes: dict[tuple[int, str], dict[str, tuple[Array, Array]]] = {}
     ap_err: list[float] = []
     for rid in robots:
-        box = PriorBox(np.zeros(2), np.array([sc.arena.width, sc.arena.height]), -start[rid][2])
+        arena = np.array([sc.arena.width, sc.arena.height])
         for ap_id, ap in aps.items():
             s = samples.get((rid, ap_id))
             if s is None:
@@ -98,6 +98,8 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
                 n = int(np.searchsorted(s.ticks, t, side="right"))
                 if n < 2:
                     continue
+                # the robot's own prior from the path so far (arena_prior), as the agent's
+                box = arena_prior(arena, start[rid][2], np.vstack([np.zeros((1, 2)), s.odom[:n]]))
                 post = ap_posterior(s.odom[:n], s.rssi[:n], _noise(sc, s, n), box, known,
                                     grid=sc.agent.hgp.grid, levels=sc.agent.hgp.levels, model_choice=False)
                 fixes.setdefault((t, rid), {})[ap_id] = (post.mean, post.cov)

@@ -17,6 +17,7 @@ from agents.estimation.ap_posterior import (
     _stats,
     _weights_given_c,
     ap_posterior,
+    arena_prior,
     log_distance,
 )
 from agents.estimation.channel import fused_prior
@@ -112,6 +113,24 @@ def test_trapezoid_prior_is_the_convolution_of_the_ap_and_start_boxes() -> None:
     m = box.moments()
     np.testing.assert_allclose(m.mean, D.mean(0), atol=0.01)
     np.testing.assert_allclose(m.cov, np.cov(D.T), atol=0.01)
+
+
+def test_arena_prior_holds_every_possible_ap() -> None:
+    """Random arenas, starts, headings and paths inside the arena: the true AP offset always has
+    positive prior density, and a point path gives the old box (the arena's size around the start)."""
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        W = rng.uniform(1.0, 10.0, 2)
+        start, ap = rng.uniform(0, 1, 2) * W, rng.uniform(0, 1, 2) * W
+        path_w = start + rng.uniform(-1, 1, (30, 2)) * W * rng.uniform(0, 1)
+        path_w = np.clip(path_w, 0.0, W)
+        heading = rng.uniform(-np.pi, np.pi)  # own frame = common frame rotated by heading
+        c, s = np.cos(heading), np.sin(heading)
+        to_own = np.array([[c, s], [-s, c]])
+        box = arena_prior(W, heading, (path_w - start) @ to_own.T)
+        assert np.isfinite(box.log_density((to_own @ (ap - start))[None, :]))[0]
+    still = arena_prior(np.array([3.2, 2.0]), 0.0, np.zeros((1, 2)))
+    np.testing.assert_allclose(still.bounds()[1], [3.2, 2.0])
 
 
 def test_cell_noise_equals_dense() -> None:
