@@ -63,12 +63,14 @@ class SampleSet:
         self.X = np.vstack([self.X, x])
 
     def _refresh(self, idx: NDArray[np.intp]) -> None:
-        """Recompute the nearest neighbour of the samples ``idx``."""
-        for i in idx:
-            d = _d2(self.X, self.X[i])
-            d[i] = np.inf
-            k = int(np.argmin(d))
-            self.nn_d2[i], self.nn[i] = d[k], k
+        """Recompute the nearest neighbour of the samples ``idx`` (one distance block for all)."""
+        if not len(idx):
+            return
+        d = self.X[idx, None, :] - self.X[None, :, :]
+        D = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+        D[np.arange(len(idx)), idx] = np.inf
+        k = np.argmin(D, axis=1)
+        self.nn_d2[idx], self.nn[idx] = D[np.arange(len(idx)), k], k
 
     def _merge_closest(self) -> None:
         r = int(np.argmin(self.nn_d2))
