@@ -35,7 +35,7 @@ bench-all: $(STAMP)
 	$(BIN)/swarm bench relative --trials 5 --variants ours,paper
 	$(BIN)/swarm bench ap --trials 10
 	$(BIN)/swarm bench rendezvous --trials 5
-	$(BIN)/swarm bench scalability --trials 3
+	$(BIN)/swarm bench scalability
 	$(BIN)/swarm bench real
 	$(BIN)/swarm bench ros2 --trials 3
 

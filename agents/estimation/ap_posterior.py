@@ -53,6 +53,9 @@ Q95 = 5.991  # chi-square(2) 95 % quantile
 MASS_MIN_CELLS = 50.0  # effective number of grid cells (1 / sum w^2) for a resolved 95 % quantile
 MASS_SCALE = (0.25, 4.0)  # bounds of the covariance scale
 START_MIN_FRAC = 0.25  # the start's range is at least this share of the arena (arena_prior)
+# an AP may sit in the arena's walls or just beyond them (a surveyed receiver of the 18 m BLE floor
+# is at 18.12 m): its range is the arena grown by this share of its size on each side
+AP_MARGIN_FRAC = 0.05
 
 
 @dataclass(frozen=True)
@@ -118,8 +121,8 @@ class PriorBox:
 def arena_prior(arena: Array, frame_heading: float, path: Array) -> PriorBox:
     """The AP's prior in a robot's own frame (its start is the origin) in an arena of width and
     height ``arena``, axis-aligned with the common reference (own frame = common rotated by
-    ``frame_heading``): the AP anywhere in the arena, the start anywhere the ``path`` (own-frame
-    positions) leaves room for."""
+    ``frame_heading``): the AP anywhere in the arena (grown by ``AP_MARGIN_FRAC``), the start
+    anywhere the ``path`` (own-frame positions) leaves room for."""
     heading = -frame_heading
     c, s = np.cos(heading), np.sin(heading)
     local = np.column_stack([c * path[:, 0] + s * path[:, 1], -s * path[:, 0] + c * path[:, 1]])
@@ -128,7 +131,7 @@ def arena_prior(arena: Array, frame_heading: float, path: Array) -> PriorBox:
     start = np.maximum(arena - (hi - lo), START_MIN_FRAC * arena)
     mid = 0.5 * (lo + hi)
     center = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]])
-    return PriorBox(center, 0.5 * arena, heading, 0.5 * start)
+    return PriorBox(center, (0.5 + AP_MARGIN_FRAC) * arena, heading, 0.5 * start)
 
 
 # ----------------------------------------------------------------------------- noise models

@@ -117,7 +117,7 @@ def test_trapezoid_prior_is_the_convolution_of_the_ap_and_start_boxes() -> None:
 
 def test_arena_prior_holds_every_possible_ap() -> None:
     """Random arenas, starts, headings and paths inside the arena: the true AP offset always has
-    positive prior density, and a point path gives the old box (the arena's size around the start)."""
+    positive prior density, and a point path gives the arena's size around the start (and the margin)."""
     rng = np.random.default_rng(9)
     for _ in range(200):
         W = rng.uniform(1.0, 10.0, 2)
@@ -130,7 +130,7 @@ def test_arena_prior_holds_every_possible_ap() -> None:
         box = arena_prior(W, heading, (path_w - start) @ to_own.T)
         assert np.isfinite(box.log_density((to_own @ (ap - start))[None, :]))[0]
     still = arena_prior(np.array([3.2, 2.0]), 0.0, np.zeros((1, 2)))
-    np.testing.assert_allclose(still.bounds()[1], [3.2, 2.0])
+    np.testing.assert_allclose(still.bounds()[1], [3.2 * 1.05, 2.0 * 1.05])  # the AP margin
 
 
 def test_cell_noise_equals_dense() -> None:
