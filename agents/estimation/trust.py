@@ -22,6 +22,7 @@ from agents.estimation.ap_posterior import Array
 
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
+NEAR_FIELD_M = 0.5  # map cells this close to a claimed AP are not judged (one cell of the map)
 MIN_MAP_READINGS = 20  # a map with fewer readings of an AP is not judged
 MISFIT_RATIO = 2.0  # a peer's misfit above twice the median robot's ...
 MISFIT_MARGIN_DB = 3.0  # ... and more than this above it is an outlier
@@ -36,10 +37,14 @@ def _levels(P: Array, m: Array, n: Array, ap: Array, eta: float) -> tuple[Array,
     """Per cell ``m + 10 eta log10 d`` (= d0 + residual) and its weight; None below
     :data:`MIN_MAP_READINGS` readings. ``P`` (K, 2) cells, ``m`` (K,) mean RSSI (NaN: not heard),
     ``n`` (K,) readings."""
-    ok = np.isfinite(m) & (n > 0)
+    dist = np.linalg.norm(P - ap, axis=1)
+    # the cells next to the claimed AP are left out: there the law is least true (near field,
+    # antenna pattern) and its log term most sensitive, so an honest robot that drove past its
+    # AP would misfit most; a claim metres off keeps the true AP's cells, far from it, in
+    ok = np.isfinite(m) & (n > 0) & (dist >= NEAR_FIELD_M)
     if n[ok].sum() < MIN_MAP_READINGS:
         return None
-    d = np.maximum(np.linalg.norm(P[ok] - ap, axis=1), MIN_DISTANCE_M)
+    d = np.maximum(dist[ok], MIN_DISTANCE_M)
     return m[ok] + 10.0 * eta * np.log10(d), n[ok] / n[ok].sum()
 
 
