@@ -39,6 +39,7 @@ from scipy.linalg import cho_solve
 from scipy.special import logsumexp
 
 from swarm.errors import EstimationError
+from swarm.frames import frame_to_world, to_frame
 
 Array = NDArray[np.float64]
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -123,15 +124,14 @@ def arena_prior(arena: Array, frame_heading: float, path: Array) -> PriorBox:
     height ``arena``, axis-aligned with the common reference (own frame = common rotated by
     ``frame_heading``): the AP anywhere in the arena (grown by ``AP_MARGIN_FRAC``), the start
     anywhere the ``path`` (own-frame positions) leaves room for."""
-    heading = -frame_heading
-    c, s = np.cos(heading), np.sin(heading)
-    local = np.column_stack([c * path[:, 0] + s * path[:, 1], -s * path[:, 0] + c * path[:, 1]])
+    own = (0.0, 0.0, frame_heading)  # the own frame's pose in the arena's axes, from its start
+    local = frame_to_world(own, path)
     lo, hi = np.minimum(local.min(0), 0.0), np.maximum(local.max(0), 0.0)
     # a path wider than the arena (odometry drift, a loose arena): keep a start range anyway
     start = np.maximum(arena - (hi - lo), START_MIN_FRAC * arena)
     mid = 0.5 * (lo + hi)
-    center = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]])
-    return PriorBox(center, (0.5 + AP_MARGIN_FRAC) * arena, heading, 0.5 * start)
+    return PriorBox(np.array(to_frame(own, mid[0], mid[1])), (0.5 + AP_MARGIN_FRAC) * arena,
+                    -frame_heading, 0.5 * start)
 
 
 # ----------------------------------------------------------------------------- noise models
