@@ -132,6 +132,11 @@ def report_accuracy(res: dict[str, dict[str, Records]], out: Path, header: str) 
 
 
 # ------------------------------------------------------------------ experiment 3
+def _per_coordinate(recs: Records) -> list[float]:
+    """Last-10 % relative RMSE per coordinate (the paper's metric: Euclidean / sqrt 2), per trial."""
+    return [r / math.sqrt(2.0) for r in col(recs, "rmse_final_m")]
+
+
 def report_scalability(res: dict[str, dict[str, Records]], out: Path, header: str,
                        paper_m: dict[str, float]) -> None:
     """Table III online: the last-10 % relative RMSE per coordinate (the paper's metric) beside the
@@ -139,7 +144,7 @@ def report_scalability(res: dict[str, dict[str, Records]], out: Path, header: st
     rows = []
     for name, by in res.items():
         for v, recs in by.items():
-            per = [r / math.sqrt(2.0) for r in col(recs, "rmse_final_m")]
+            per = _per_coordinate(recs)
             rows.append([name.removeprefix("scale_"), v, ms(per), f"{max(per):.3f}", f"{paper_m[name]:.3f}",
                          f"{np.mean(per) / paper_m[name]:.2f}", f"{sum(x <= paper_m[name] for x in per)}/{len(per)}",
                          ms(col(recs, "rmse_final_m")), ms(col(recs, "rmse_m")), ms(col(recs, "ale_m")),
@@ -154,7 +159,7 @@ def report_scalability(res: dict[str, dict[str, Records]], out: Path, header: st
     labels = [n.removeprefix("scale_") for n in res]
     ax.plot(labels, [paper_m[n] for n in res], "k--", label="paper (pretrained GPs)")
     for v in next(iter(res.values())):
-        by_size = [[r / math.sqrt(2.0) for r in col(res[n][v], "rmse_final_m")] for n in res]
+        by_size = [_per_coordinate(res[n][v]) for n in res]
         ax.plot(labels, [np.mean(seeds) for seeds in by_size], "o-", label=f"ours, {v} (mean)")
         for label, seeds in zip(labels, by_size, strict=True):
             ax.scatter([label] * len(seeds), seeds, s=10, alpha=0.5)

@@ -96,6 +96,24 @@ def offline_trial(scenario: Path, out: Path, sets: list[str], oracle_every: int 
     return rec
 
 
+def offline_trials(out: Path, trials: list[tuple[str, str, list[str], int | None]],
+                   jobs: int) -> list[dict[str, Any]]:
+    """:func:`offline_trial` of each ``(scenario name, tag, sets, oracle_every)`` into
+    ``out/runs/<tag>``, ``jobs`` at a time, in order, with progress on stderr."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    t0 = time.monotonic()
+
+    def run(trial: tuple[str, str, list[str], int | None]) -> dict[str, Any]:
+        name, tag, sets, every = trial
+        rec = offline_trial(SCENARIOS / f"{name}.yaml", out / "runs" / tag, sets, every)
+        _progress(tag, t0)
+        return rec
+
+    with ThreadPoolExecutor(jobs) as ex:
+        return list(ex.map(run, trials))
+
+
 def _accuracy_record(s: dict[str, Any]) -> dict[str, float]:
     return {"rmse_m": s["rel_rmse_m"], "rmse_final_m": s["rel_rmse_final_m"], "ale_m": s["ap_ale_mean_m"],
             "ap_cov95": s["ap_coverage95"], "rel_cov95": s["rel_coverage95"], "wall_s": s["wall_s"],
@@ -105,8 +123,6 @@ def _accuracy_record(s: dict[str, Any]) -> dict[str, float]:
 def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | None,
              variants: set[str] | None = None, jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
     """``{scenario: {variant: [record per seed]}}`` plus ``"oracle"``, trials two at a time."""
-    from concurrent.futures import ThreadPoolExecutor
-
     tasks = []
     for name in scenarios:
         sc = load_scenario(SCENARIOS / f"{name}.yaml")
@@ -119,16 +135,7 @@ def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | Non
                 tag = f"{name}-t{n_ticks}-{label.split()[0]}-s{seed}"
                 args = [f"seed={seed}", f"ticks={n_ticks}", *sets]
                 tasks.append((name, label, tag, args, every if i == 0 else None))
-    t0 = time.monotonic()
-
-    def run(task: tuple[str, str, str, list[str], int | None]) -> dict[str, float]:
-        name, _, tag, args, every = task
-        rec = offline_trial(SCENARIOS / f"{name}.yaml", out / "runs" / tag, args, every)
-        _progress(tag, t0)
-        return rec
-
-    with ThreadPoolExecutor(jobs) as ex:
-        recs = list(ex.map(run, tasks))
+    recs = offline_trials(out, [(name, tag, args, every) for name, _, tag, args, every in tasks], jobs)
     res: dict[str, dict[str, list[dict[str, float]]]] = {}
     for (name, label, *_), rec in zip(tasks, recs, strict=True):
         by = res.setdefault(name, {})
@@ -183,21 +190,10 @@ def scalability(out: Path, seeds: list[int], variants: list[str], ticks: int = S
                 jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
     """``{size: {variant: [record per seed]}}``: in-process lockstep trials (``swarm run``'s
     estimates, tested), two at a time."""
-    from concurrent.futures import ThreadPoolExecutor
-
     tasks = [(name, v, seed) for name in SCALE for v in variants for seed in seeds]
-    t0 = time.monotonic()
-
-    def run(task: tuple[str, str, int]) -> dict[str, float]:
-        name, v, seed = task
-        tag = f"{name}-t{ticks}-{v}-s{seed}"
-        rec = offline_trial(SCENARIOS / f"{name}.yaml", out / "runs" / tag,
-                            [f"seed={seed}", f"ticks={ticks}", *SCALE_VARIANTS[v]])
-        _progress(tag, t0)
-        return rec
-
-    with ThreadPoolExecutor(jobs) as ex:
-        recs = list(ex.map(run, tasks))
+    recs = offline_trials(out, [(name, f"{name}-t{ticks}-{v}-s{seed}",
+                                 [f"seed={seed}", f"ticks={ticks}", *SCALE_VARIANTS[v]], None)
+                                for name, v, seed in tasks], jobs)
     res: dict[str, dict[str, list[dict[str, float]]]] = {}
     for (name, v, _), rec in zip(tasks, recs, strict=True):
         res.setdefault(name, {}).setdefault(v, []).append(rec)
