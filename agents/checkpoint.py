@@ -6,7 +6,7 @@ hyperparameters::
 
     {"sense": {...sense message...}, "seq": 12}   a sample learnt, and the gossip seq after it
     {"seq": 13}                                   a tick estimated without a new sample
-    {"hyper": {"ap0": [signal_var, length, noise_var]}}
+    {"hyper": {"ap0": [signal_var, length, noise_var, model]}}   model: the residual model's index
 
 Appending a line is one ``write`` (:mod:`swarm.jsonl`), so a SIGKILL loses at most the line being
 written: :func:`load` skips a torn last line and counts it. A new process resumes from
@@ -30,6 +30,7 @@ class Checkpoint:
     senses: list[Sense] = field(default_factory=list)
     seq: int = 0
     hyper: dict[str, Hyper] = field(default_factory=dict)
+    models: dict[str, int] = field(default_factory=dict)  # the residual model of each ``hyper``
     torn: int = 0  # lines that did not parse (a write cut short by a kill)
 
     @property
@@ -46,16 +47,19 @@ def load(path: str | Path) -> Checkpoint | None:
     senses: list[Sense] = []
     seq = 0
     hyper: dict[str, Hyper] = {}
+    models: dict[str, int] = {}
     for rec in records:
         try:
             if "sense" in rec:
                 senses.append(decode(json.dumps(rec["sense"]), Sense))
             if "hyper" in rec:
-                hyper.update({ap: Hyper(*map(float, h)) for ap, h in rec["hyper"].items()})
+                hyper.update({ap: Hyper(*map(float, h[:3])) for ap, h in rec["hyper"].items()})
+                # older journals have no model index: the first model
+                models.update({ap: int(h[3]) if len(h) > 3 else 0 for ap, h in rec["hyper"].items()})
             seq = max(seq, int(rec.get("seq", 0)))
         except (ValueError, TypeError, KeyError, AttributeError, MessageError):
             torn += 1
-    return Checkpoint(senses, seq, hyper, torn)
+    return Checkpoint(senses, seq, hyper, models, torn)
 
 
 class Journal:
@@ -63,17 +67,19 @@ class Journal:
 
     def __init__(self, path: str | Path) -> None:
         self._lines = JsonLines(path)
-        self._hyper: dict[str, Hyper] = {}
+        self._hyper: dict[str, tuple[Hyper, int]] = {}
 
     def tick(self, sense: Sense | None, seq: int) -> None:
         self._lines.write({"sense": to_builtins(sense), "seq": seq} if sense is not None else {"seq": seq})
 
-    def hyper(self, hyper: dict[str, Hyper]) -> None:
-        """Write the hyperparameters when a refit changed them."""
-        changed = {ap: h for ap, h in hyper.items() if self._hyper.get(ap) != h}
+    def hyper(self, hyper: dict[str, Hyper], models: dict[str, int]) -> None:
+        """Write the hyperparameters (and residual model) when a refit changed them."""
+        now = {ap: (h, models.get(ap, 0)) for ap, h in hyper.items()}
+        changed = {ap: hm for ap, hm in now.items() if self._hyper.get(ap) != hm}
         if changed:
             self._hyper.update(changed)
-            self._lines.write({"hyper": {ap: [h.signal_var, h.length, h.noise_var] for ap, h in changed.items()}})
+            self._lines.write({"hyper": {ap: [h.signal_var, h.length, h.noise_var, m]
+                                         for ap, (h, m) in changed.items()}})
 
     def close(self) -> None:
         self._lines.close()

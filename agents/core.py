@@ -225,7 +225,7 @@ class AgentCore:
             del self._made[t]
         if self.journal is not None:  # before the gossip leaves: a checkpoint's seq is never behind
             self.journal.tick(s if fresh else None, self.seq)
-            self.journal.hyper(self.estimator.hyper)
+            self.journal.hyper(self.estimator.hyper, self.estimator.models)
         return self._gossip
 
     def gossip_due(self, tick: int) -> bool:
@@ -278,7 +278,7 @@ class AgentCore:
             if s.tick > self.tick:
                 self._learn(s, schedule=False)
         self.seq = max(self.seq, ckpt.seq)
-        self.estimator.restore(ckpt.hyper)
+        self.estimator.restore(ckpt.hyper, ckpt.models)
         self.fixes = self.estimator.locate(self.pose[:2])
         self._gossip = None
 

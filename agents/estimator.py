@@ -29,8 +29,17 @@ from agents.estimation.ap_posterior import (
     ap_posterior,
     arena_prior,
     log_distance,
+    mixture,
 )
-from agents.estimation.gp import GaussianProcess, Hyper, HyperPrior, LogNormal, fit_hyperparameters, fit_model
+from agents.estimation.gp import (
+    GaussianProcess,
+    Hyper,
+    HyperPrior,
+    LogNormal,
+    block_cv_log_score,
+    fit_hyperparameters,
+    fit_model,
+)
 from agents.estimation.hgp import SourceEstimate, hgp_search
 from agents.estimation.kernels import KernelName, kernel
 from agents.estimation.samples import SampleSet
@@ -56,47 +65,132 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 # errors underestimates them (neighbouring blocks share their bias); 2 is what held the truth at
 # 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
 JACK_SCALE = 2.0
+MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)
 
 T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class ResidualModel:
+    """A candidate for the residual GP of the Bayesian model: kernel and hyperprior."""
+
+    kind: KernelName
+    hyper_prior: HyperPrior | None = None
+
+
+# Indoor shadowing's few dB correlated over about a metre (Gudmundson 1991): the prior a short
+# path needs to see a field it cannot identify (docs/RESULTS.md, section 0)
+BUILDING_PRIOR = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0, 0.5))
+# ``agent.gp.kernel: auto`` (the default): maximum-likelihood RBF (near-iid shadowing, the paper's
+# simulator) or Matérn 1/2 under the building prior, whichever predicts held-out stretches of
+# the robot's own path better
+AUTO_MODELS = (ResidualModel("rbf"), ResidualModel("matern12", BUILDING_PRIOR))
 
 
 @dataclass(frozen=True)
 class BayesFit:
     """A refit of the Bayesian model: hyperparameters and the AP posterior they give."""
 
-    hyper: Hyper
-    posterior: ApPosterior  # its covariance includes the discrepancy spread
-    spread: Array | None = None  # the jackknife covariance of the mean (m^2), None: not checked
+    hyper: Hyper  # of the heaviest residual model
+    posterior: ApPosterior  # the models' mixture; its covariance includes the discrepancy spread
+    spreads: tuple[Array | None, ...] = ()  # per model: the jackknife covariance of its mean (m^2)
+    hypers: tuple[Hyper, ...] = ()  # every candidate's latest hyperparameters (warm starts)
+    weights: tuple[float, ...] = (1.0,)  # the models' weights in the mixture
+    scores: tuple[float, ...] = ()  # their held-out log scores at the last hyperparameter refit
+
+    @property
+    def model(self) -> int:
+        """The heaviest residual model (an index into the candidates)."""
+        return int(np.argmax(self.weights))
 
 
-def fit_bayes(kind: KernelName, X: Array, y: Array, w: Array, start: Hyper, prior: Gaussian2,
-              box: PriorBox, grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
-              max_fit_samples: int | None, refit_hyper: bool = True,
-              hyper_prior: HyperPrior | None = None, spread: Array | None = None) -> BayesFit:
+def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, starts: tuple[Hyper, ...],
+              prior: Gaussian2, box: PriorBox, grid: int, levels: int, c_hat: Array | None,
+              rng: np.random.Generator, max_fit_samples: int | None, refit_hyper: bool = True,
+              spreads: tuple[Array | None, ...] = (), weights: tuple[float, ...] | None = None) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
     log-distance shape fits nothing and the GP would learn to absorb the path loss).
     ``w`` are the samples' weights (:class:`agents.estimation.samples.SampleSet`: a merged sample's noise
-    variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior); ``hyper_prior``
-    the residual's hyperprior (MAP instead of maximum likelihood). The discrepancy ``spread``
-    (:func:`jackknife_spread`) is recomputed with the hyperparameters, else the previous one is
-    kept, and added to the posterior's covariance.
+    variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior).
+    Several residual ``models`` (``starts``: one start each) are each fitted (MAP under their
+    hyperprior) and averaged, weighted by their held-out scores (:func:`held_out_score`,
+    pseudo-BMA); without a hyperparameter refit the previous ``weights`` and the ``starts`` are
+    kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed with its
+    hyperparameters, else the previous one in ``spreads`` is kept, and added to its posterior.
     Pure: safe in a worker thread."""
-    hyper = start
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
+    k = len(models)
+    posts: list[ApPosterior | None] = [None] * k
+    hypers = starts
+    scores: tuple[float, ...] = ()
+    if rounds:
+        fits = [_fit_hyper(m, X, y, w, h0, prior, box, grid, levels, c_hat, rng, max_fit_samples, rounds)
+                for m, h0 in zip(models, starts, strict=True)]
+        hypers, posts = tuple(h for h, _ in fits), [p for _, p in fits]
+        if k > 1:
+            scores = tuple(held_out_score(m.kind, X, y, w, h, prior, p.mode)
+                           for m, (h, p) in zip(models, fits, strict=True))
+        weights, spreads = score_weights(scores) if k > 1 else (1.0,), ()
+    weights = weights if weights is not None else (1.0,) + (0.0,) * (k - 1)
+    parts: list[tuple[float, ApPosterior]] = []
+    kept: list[Array | None] = []
+    for i, (m, h) in enumerate(zip(models, hypers, strict=True)):
+        spread = spreads[i] if i < len(spreads) else None
+        if weights[i] >= MIX_MIN_WEIGHT:
+            post = posts[i] or _posterior(m.kind, X, y, w, h, prior, box, grid, levels)
+            if spread is None:
+                spread = jackknife_spread(m.kind, X, y, w, h, prior, box, grid, levels)
+            parts.append((weights[i], inflate(post, spread)))
+        kept.append(spread)
+    fit = BayesFit(hypers[0], mixture(parts), tuple(kept), hypers, weights, scores)
+    return replace(fit, hyper=hypers[fit.model])
+
+
+def score_weights(scores: tuple[float, ...]) -> tuple[float, ...]:
+    """Pseudo-BMA weights ``exp(score) / sum exp(score)`` (Yao et al. 2018), the ones below
+    MIX_MIN_WEIGHT dropped and the rest renormalised."""
+    s = np.asarray(scores)
+    p = np.exp(s - s.max())
+    p = np.where(p / p.sum() >= MIX_MIN_WEIGHT, p, 0.0)
+    return tuple(float(v) for v in p / p.sum())
+
+
+def _fit_hyper(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+               box: PriorBox, grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
+               max_fit_samples: int | None, rounds: int) -> tuple[Hyper, ApPosterior]:
+    """``rounds`` alternations of (posterior mode, hyperparameters), then the posterior."""
     for _ in range(rounds):
         if c_hat is None:
-            c_hat = _posterior(kind, X, y, w, hyper, prior, box, grid, levels).mode
-        H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c_hat)[None, :], X)[0]])
-        hyper = fit_hyperparameters(kind, X, y - H @ prior.mean, hyper, rng, 0, max_fit_samples,
-                                    (H, prior.cov), 1.0 / w, bounds=BAYES_BOUNDS, starts=BAYES_STARTS,
-                                    screen=True, hyper_prior=hyper_prior)
+            c_hat = _posterior(m.kind, X, y, w, hyper, prior, box, grid, levels).mode
+        H, r = _basis(X, y, prior, c_hat)
+        hyper = fit_hyperparameters(m.kind, X, r, hyper, rng, 0, max_fit_samples, (H, prior.cov), 1.0 / w,
+                                    bounds=BAYES_BOUNDS, starts=BAYES_STARTS, screen=True,
+                                    hyper_prior=m.hyper_prior)
         c_hat = None
-    post = _posterior(kind, X, y, w, hyper, prior, box, grid, levels)
-    if rounds or spread is None:
-        spread = jackknife_spread(kind, X, y, w, hyper, prior, box, grid, levels)
-    return BayesFit(hyper, inflate(post, spread), spread)
+    return hyper, _posterior(m.kind, X, y, w, hyper, prior, box, grid, levels)
+
+
+def _basis(X: Array, y: Array, prior: Gaussian2, c: Array) -> tuple[Array, Array]:
+    """The log-distance basis ``H = [1, 10 log10 |x - c|]`` at AP ``c`` and the residual of its
+    prior mean."""
+    H = np.column_stack([np.ones(len(y)), log_distance(np.asarray(c)[None, :], X)[0]])
+    return H, y - H @ prior.mean
+
+
+def held_out_score(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+                   c: Array) -> float:
+    """Log predictive density of each of JACK_BLOCKS stretches of the path given the others
+    (:func:`agents.estimation.gp.block_cv_log_score`), the log-distance weights marginalised at
+    AP ``c``: how well a residual model predicts readings where the robot has not been."""
+    H, r = _basis(X, y, prior, c)
+    return block_cv_log_score(kind, X, r, hyper, _blocks(len(y)), H @ prior.cov @ H.T, 1.0 / w)
+
+
+def _blocks(n: int) -> NDArray[np.int_]:
+    """Labels of JACK_BLOCKS consecutive stretches of ``n`` samples in path order."""
+    return np.arange(n) * JACK_BLOCKS // n
 
 
 def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
@@ -106,7 +200,7 @@ def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hype
     n = len(y)
     if n < JACK_MIN_SAMPLES:
         return None
-    block = np.arange(n) * JACK_BLOCKS // n
+    block = _blocks(n)
     g = max(grid // JACK_GRID_DIVISOR, 8)
     means = np.array([_posterior(kind, X[block != k], y[block != k], w[block != k], hyper, prior, box,
                                  g, levels).mean for k in range(JACK_BLOCKS)])
@@ -144,16 +238,24 @@ class EstimatorConfig:
     # bayes: the AP posterior is updated every ``posterior_every`` samples (applied
     # ``posterior_every - 1`` later), the kernel hyperparameters every ``retrain_every``
     posterior_every: int = 5
-    hyper_prior: HyperPrior | None = None  # bayes: hyperprior of the residual kernel
+    residuals: tuple[ResidualModel, ...] = AUTO_MODELS  # bayes: the residual GP's candidates
 
     @staticmethod
     def from_scenario(agent: AgentConfig, arena: Arena | None = None) -> EstimatorConfig:
         gp, hgp = agent.gp, agent.hgp
         half = (arena.width, arena.height) if arena is not None else EstimatorConfig.box_half
-        return EstimatorConfig(gp.kernel, gp.mean, gp.max_samples, gp.retrain_every,
+        prior = _hyper_prior(gp.hyperprior)
+        residuals: tuple[ResidualModel, ...]
+        if gp.kernel == "auto":  # a hyperprior given replaces the building prior
+            residuals = (AUTO_MODELS[0], ResidualModel("matern12", prior or BUILDING_PRIOR))
+        else:
+            residuals = (ResidualModel(gp.kernel, prior),)
+        # auto: the non-Bayesian means (the paper's method) keep the paper's RBF
+        kind: KernelName = "rbf" if gp.kernel == "auto" else gp.kernel
+        return EstimatorConfig(kind, gp.mean, gp.max_samples, gp.retrain_every,
                                agent.warmup_samples, tuple(hgp.resolutions), hgp.grid,
                                apply_lag=max(1, gp.retrain_every - 1), box_half=half,
-                               hyper_prior=_hyper_prior(gp.hyperprior))
+                               residuals=residuals)
 
 
 def _hyper_prior(cfg: HyperPriorConfig | None) -> HyperPrior | None:
@@ -281,36 +383,46 @@ class RobotEstimator:
         self._pending.clear()
         self.refits += 1
 
-    def restore(self, hyper: dict[str, Hyper]) -> None:
+    def restore(self, hyper: dict[str, Hyper], models: dict[str, int] | None = None) -> None:
         """After samples added with ``schedule=False``: one refit per AP, inline, with the
-        checkpointed kernel ``hyper`` (a posterior only, no hyperparameter search), or as a
-        first fit for an AP without any. The schedule then goes on from the current sample."""
+        checkpointed kernel ``hyper`` of residual model ``models[ap]`` (a posterior only, no
+        hyperparameter search), or as a first fit for an AP without any. The schedule then goes
+        on from the current sample."""
         if not self.is_bayes or self.samples < self.cfg.warmup_samples:
             return
-        n = self.samples
+        n, models = self.samples, models or {}
         for ap, gp in self.gps.items():
             ss = self.sample_sets[ap]
             if ss.X.shape[0] < 2:
                 continue
             box, prior = self._box(), self.channel_prior(ap)
+            m = min(models.get(ap, 0), len(self.cfg.residuals) - 1)
+            starts = self._starts(ap, gp)
             if ap in hyper:
-                post = _posterior(self.cfg.kernel, ss.X, ss.y, ss.w, hyper[ap], prior, box,
-                                  self.cfg.grid, len(self.cfg.resolutions))
-                spread = jackknife_spread(self.cfg.kernel, ss.X, ss.y, ss.w, hyper[ap], prior, box,
-                                          self.cfg.grid, len(self.cfg.resolutions))
-                fit = BayesFit(hyper[ap], inflate(post, spread), spread)
-            else:
-                fit = fit_bayes(self.cfg.kernel, ss.X, ss.y, ss.w, gp.hyper, prior, box, self.cfg.grid,
-                                len(self.cfg.resolutions), None, self._rng(ap, n), self.cfg.max_fit_samples,
-                                hyper_prior=self.cfg.hyper_prior)
-            self.bayes[ap] = fit
+                starts = (*starts[:m], hyper[ap], *starts[m + 1:])
+            self.bayes[ap] = fit_bayes(self.cfg.residuals, ss.X, ss.y, ss.w, starts, prior, box,
+                                       self.cfg.grid, len(self.cfg.resolutions),
+                                       # any c_hat with no refit: the saved hyperparameters as they are
+                                       np.zeros(2) if ap in hyper else None, self._rng(ap, n),
+                                       self.cfg.max_fit_samples, refit_hyper=False,
+                                       weights=tuple(float(i == m) for i in range(len(starts))))
             self._hyper_n[ap] = n
             self.refits += 1
+
+    def _starts(self, ap: str, gp: GaussianProcess) -> tuple[Hyper, ...]:
+        """Each residual model's start: its latest hyperparameters, else the GP's defaults."""
+        prev = self.bayes.get(ap)
+        return prev.hypers if prev else (gp.hyper,) * len(self.cfg.residuals)
 
     @property
     def hyper(self) -> dict[str, Hyper]:
         """The kernel hyperparameters in use per AP (bayes), for the checkpoint."""
         return {ap: fit.hyper for ap, fit in self.bayes.items()}
+
+    @property
+    def models(self) -> dict[str, int]:
+        """The residual model in use per AP (bayes: an index into ``cfg.residuals``)."""
+        return {ap: fit.model for ap, fit in self.bayes.items()}
 
     def samples_of(self, ap: str) -> tuple[Array, Array, Array]:
         """``(X, y, weight)`` of the samples kept for ``ap`` (a merged sample weighs what it merged)."""
@@ -334,12 +446,11 @@ class RobotEstimator:
         if self.is_bayes:
             prev = self.bayes.get(ap)
             ss = self.sample_sets[ap]
-            return fit_bayes, (self.cfg.kernel, ss.X.copy(), ss.y.copy(), ss.w.copy(),
-                               prev.hyper if prev else gp.hyper,
+            return fit_bayes, (self.cfg.residuals, ss.X.copy(), ss.y.copy(), ss.w.copy(), self._starts(ap, gp),
                                self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
                                self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n),
-                               self.cfg.hyper_prior, prev.spread if prev else None)
+                               prev.spreads if prev else (), prev.weights if prev else None)
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 

@@ -127,7 +127,9 @@ class HyperPriorConfig(_Frozen):
 
 
 class GPConfig(_Frozen):
-    kernel: Literal["rbf", "matern12", "matern52"] = "rbf"
+    # auto: bayes picks its residual model by held-out score (agents.estimator.AUTO_MODELS);
+    # the non-Bayesian means use RBF
+    kernel: Literal["auto", "rbf", "matern12", "matern52"] = "auto"
     mean: Literal["bayes", "path_loss", "constant"] = "bayes"
     max_samples: Annotated[int, Field(ge=5, le=5000)] = 300
     retrain_every: Annotated[int, Field(ge=1)] = 10

@@ -29,7 +29,7 @@ mixture, i.e. wide, instead of a confident wrong peak.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -407,3 +407,20 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         post = Gaussian2(m, 0.5 * (cov + cov.T))
     return ApPosterior(post.mean, post.cov, beta, own, p1, float(log_z), C[int(np.argmax(logw))].copy(),
                        tuple(trace))
+
+
+def mixture(parts: list[tuple[float, ApPosterior]]) -> ApPosterior:
+    """The mixture of weighted posteriors (weights summing to 1), moment-matched: the mean of the
+    means, the covariance of the mixture (the models' covariances and the spread of their means,
+    which counts as discrepancy too); the channel, mode and levels of the heaviest part."""
+    if len(parts) == 1:
+        return parts[0][1]
+    w = np.array([p[0] for p in parts])
+    means = np.array([p[1].mean for p in parts])
+    mean = w @ means
+    d = means - mean
+    between = (w[:, None] * d).T @ d
+    cov = sum(wi * p.cov for wi, p in parts) + between
+    disc = sum(wi * (p.discrepancy if p.discrepancy is not None else np.zeros((2, 2))) for wi, p in parts)
+    heavy = parts[int(np.argmax(w))][1]
+    return replace(heavy, mean=mean, cov=cov, discrepancy=disc + between)

@@ -134,6 +134,36 @@ def log_marginal_likelihood(
     return float(lml), g
 
 
+def block_cv_log_score(kind: KernelName, X: Array, r: Array, hyper: Hyper, blocks: NDArray[np.int_],
+                       extra: Array | None = None, noise_scale: Array | None = None) -> float:
+    """Held-out log predictive density of each block of ``r`` given all the others, summed.
+
+    R&W Eq. 5.12 with blocks instead of single points: with ``P = C^{-1}`` for the joint
+    covariance ``C`` (kernel, noise, ``extra``), block ``b`` given the rest is Gaussian with
+    precision ``P_bb`` and residual ``P_bb^{-1} (P r)_b``, so one inverse serves every block.
+    Consecutive blocks of a path ask whether the model predicts a stretch it has not seen: a
+    near-iid fit that explains correlated shadowing as noise predicts it too confidently.
+    ``blocks`` labels each sample; ``extra`` and ``noise_scale`` as in
+    :func:`log_marginal_likelihood`."""
+    C = kernel(kind, X, X, hyper.signal_var, hyper.length)
+    scale = np.ones(len(r)) if noise_scale is None else noise_scale
+    C[np.diag_indices(len(r))] += hyper.noise_var * scale + JITTER
+    if extra is not None:
+        C += extra
+    L, info = lapack.dpotrf(C, lower=1, clean=1, overwrite_a=1)
+    if info != 0:
+        return -np.inf
+    P = cho_solve((L, True), np.eye(len(r)), check_finite=False)
+    Pr = P @ r
+    total = 0.0
+    for b in np.unique(blocks):
+        idx = np.flatnonzero(blocks == b)
+        Lb = np.linalg.cholesky(P[np.ix_(idx, idx)])
+        z = solve_triangular(Lb, Pr[idx], lower=True, check_finite=False)  # e^T P_bb e = z^T z
+        total += -0.5 * z @ z + np.log(np.diag(Lb)).sum() - 0.5 * len(idx) * LOG_2PI
+    return float(total)
+
+
 def fit_hyperparameters(
     kind: KernelName, X: Array, r: Array, start: Hyper, rng: np.random.Generator,
     restarts: int = 1, max_fit_samples: int | None = None, basis: tuple[Array, Array] | None = None,

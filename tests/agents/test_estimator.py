@@ -7,9 +7,9 @@ import numpy as np
 
 from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
-from agents.estimation.kernels import KernelName, kernel
+from agents.estimation.kernels import kernel
 from agents.estimation.relative import CHI2_95_2D
-from agents.estimator import JACK_SCALE, EstimatorConfig, fit_bayes
+from agents.estimator import AUTO_MODELS, JACK_SCALE, EstimatorConfig, ResidualModel, fit_bayes
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
@@ -19,7 +19,7 @@ BUILDING = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0, 0.5)
 TRIALS, SAMPLES, STEP_STD = 24, 50, 0.04  # a random walk of about 0.3 m: far shorter than the field
 
 
-def _coverage(kind: KernelName, prior: HyperPrior | None, discrepancy: bool = True) -> float:
+def _coverage(models: tuple[ResidualModel, ...], discrepancy: bool = True) -> float:
     """Share of trials whose 95 % ellipse holds the AP, on an exponentially correlated field
     (``discrepancy=False``: the posterior's own covariance, without the jackknife spread)."""
     rng = np.random.default_rng(3)
@@ -31,12 +31,12 @@ def _coverage(kind: KernelName, prior: HyperPrior | None, discrepancy: bool = Tr
         field = kernel("matern12", X, X, SHADOW_STD**2, SHADOW_LENGTH) + 1e-9 * np.eye(SAMPLES)
         y = (D0 + ETA * log_distance(c[None], X)[0] + np.linalg.cholesky(field) @ rng.normal(size=SAMPLES)
              + rng.normal(0.0, MULTIPATH_STD, SAMPLES))
-        fit = fit_bayes(kind, X, y, np.ones(SAMPLES), Hyper(), BASE_PRIOR, box, 30, 4, None,
-                        np.random.default_rng(k), 120, hyper_prior=prior)
+        fit = fit_bayes(models, X, y, np.ones(SAMPLES), (Hyper(),) * len(models), BASE_PRIOR, box, 30, 4,
+                        None, np.random.default_rng(k), 120)
         e = fit.posterior.mean - c
         cov = fit.posterior.cov
-        if not discrepancy and fit.spread is not None:
-            cov = cov - JACK_SCALE * fit.spread
+        if not discrepancy and fit.spreads[0] is not None:
+            cov = cov - JACK_SCALE * fit.spreads[0]
         hits.append(e @ np.linalg.solve(cov, e) <= CHI2_95_2D)
     return float(np.mean(hits))
 
@@ -45,10 +45,12 @@ def test_the_discrepancy_check_makes_the_default_honest_on_correlated_shadowing(
     """Maximum likelihood at the posterior's mode lets the AP position absorb the field's slow part
     and reports no field: the posterior alone is overconfident (0.875 here). The jackknife spread
     of the default fit restores the coverage; so does the building hyperprior."""
-    raw, default = _coverage("rbf", None, discrepancy=False), _coverage("rbf", None)
-    assert 0.88 <= default <= 1.0
-    assert raw < default - 0.05
-    assert 0.88 <= _coverage("matern12", BUILDING) <= 1.0
+    rbf = (ResidualModel("rbf"),)
+    raw, checked = _coverage(rbf, discrepancy=False), _coverage(rbf)
+    assert 0.88 <= checked <= 1.0
+    assert raw < checked - 0.05
+    assert 0.88 <= _coverage((ResidualModel("matern12", BUILDING),)) <= 1.0
+    assert 0.88 <= _coverage(AUTO_MODELS) <= 1.0
 
 
 def test_scenario_gp_section_reaches_the_fit() -> None:
@@ -56,6 +58,8 @@ def test_scenario_gp_section_reaches_the_fit() -> None:
                                                       "agent.gp.hyperprior.length={median: 1.0, log_std: 0.7}",
                                                       "agent.gp.hyperprior.signal_std={median: 2.0, log_std: 0.5}"])
     cfg = EstimatorConfig.from_scenario(sc.agent, sc.arena)
-    assert cfg.kernel == "matern12" and cfg.hyper_prior == BUILDING
-    paper = EstimatorConfig.from_scenario(load_scenario(SCENARIOS / "paper_3robots.yaml").agent)
-    assert paper.kernel == "rbf" and paper.hyper_prior is None
+    assert cfg.kernel == "matern12" and cfg.residuals == (ResidualModel("matern12", BUILDING),)
+    default = EstimatorConfig.from_scenario(load_scenario(SCENARIOS / "paper_3robots.yaml").agent)
+    assert default.kernel == "rbf" and default.residuals == AUTO_MODELS
+    pinned = load_scenario(SCENARIOS / "paper_3robots.yaml", ["agent.gp.kernel=rbf"])
+    assert EstimatorConfig.from_scenario(pinned.agent).residuals == (ResidualModel("rbf"),)

@@ -19,6 +19,7 @@ from agents.estimation.ap_posterior import (
     ap_posterior,
     arena_prior,
     log_distance,
+    mixture,
 )
 from agents.estimation.channel import fused_prior
 from agents.estimation.gp import log_marginal_likelihood
@@ -247,3 +248,26 @@ def test_sample_set_merges_the_same_pair_as_a_full_distance_matrix() -> None:
             merged = (w[i] * X[i] + w[j] * X[j]) / (w[i] + w[j])
             assert np.min(np.hypot(*(s.X - merged).T)) < 1e-12
     assert s.w.sum() == pytest.approx(300.0) and s.n == 40
+
+
+def test_mixture_has_the_moments_of_the_mixed_gaussians() -> None:
+    """Moment matching of a two-part mixture against sampling it; the spread between the parts'
+    means counts as discrepancy; one part is returned as it is."""
+    rng = np.random.default_rng(5)
+    X = _path(40, rng)
+    y = _rssi(X, np.array([0.8, 0.3]), 2.0, rng)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    a = ap_posterior(X, y, DenseNoise(4.0 * np.eye(40)), box, BASE_PRIOR)
+    b = ap_posterior(X, y + 3.0 * X[:, 0], DenseNoise(4.0 * np.eye(40)), box, BASE_PRIOR)
+    assert mixture([(1.0, a)]) is a
+    m = mixture([(0.3, a), (0.7, b)])
+    n = 400_000
+    pick = rng.random(n) < 0.3
+    draws = np.where(pick[:, None], rng.multivariate_normal(a.mean, a.cov, n),
+                     rng.multivariate_normal(b.mean, b.cov, n))
+    np.testing.assert_allclose(m.mean, draws.mean(0), atol=0.01)
+    np.testing.assert_allclose(m.cov, np.cov(draws.T), atol=0.02, rtol=0.02)
+    d = a.mean - b.mean
+    assert m.discrepancy is not None
+    np.testing.assert_allclose(m.discrepancy, 0.21 * np.outer(d, d))
+    assert m.mode is b.mode and m.beta == b.beta

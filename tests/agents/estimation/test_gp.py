@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.stats import multivariate_normal
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
 
@@ -13,10 +14,11 @@ from agents.estimation.gp import (
     Hyper,
     HyperPrior,
     LogNormal,
+    block_cv_log_score,
     fit_hyperparameters,
     log_marginal_likelihood,
 )
-from agents.estimation.kernels import sqdist
+from agents.estimation.kernels import kernel, sqdist
 from agents.estimation.mean import MeanFunction
 from swarm.errors import EstimationError
 
@@ -171,3 +173,24 @@ def test_tight_hyper_priors_pull_the_fit_to_their_medians() -> None:
     assert abs(np.log(tight.length / 3.0)) < 0.05 < abs(np.log(free.length / 3.0))
     # a prior on the std (dB) is one on the variance (dB^2): median 4 dB, variance 16 dB^2
     assert abs(np.log(tight.signal_var / 16.0)) < 0.05 < abs(np.log(free.signal_var / 16.0))
+
+
+@pytest.mark.parametrize("kind", KERNELS)
+def test_block_cv_score_equals_conditional_gaussians(kind: str) -> None:
+    """R&W Eq. 5.12 for blocks through one inverse equals conditioning the joint Gaussian on the
+    other blocks directly, with an explicit basis term and per-sample noise scales."""
+    X, y = _data(40, seed=4)
+    r = y - y.mean()
+    h = Hyper(3.0, 0.7, 0.8)
+    H = np.column_stack([np.ones(len(y)), X[:, 0]])
+    extra = H @ np.diag([4.0, 0.5]) @ H.T
+    scale = np.random.default_rng(1).uniform(0.5, 2.0, len(y))
+    blocks = np.arange(len(y)) * 4 // len(y)
+    C = kernel(kind, X, X, h.signal_var, h.length) + np.diag(h.noise_var * scale) + extra
+    want = 0.0
+    for b in range(4):
+        i, o = blocks == b, blocks != b
+        gain = C[np.ix_(i, o)] @ np.linalg.inv(C[np.ix_(o, o)])
+        want += multivariate_normal(gain @ r[o], C[np.ix_(i, i)] - gain @ C[np.ix_(o, i)]).logpdf(r[i])
+    got = block_cv_log_score(kind, X, r, h, blocks, extra, scale)
+    assert got == pytest.approx(want, rel=1e-8)
