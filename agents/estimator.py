@@ -66,6 +66,7 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 # 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
 JACK_SCALE = 2.0
 MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)
+BB_DRAWS, BB_SEED = 256, 0  # the Bayesian bootstrap of the model weights
 
 T = TypeVar("T")
 
@@ -96,7 +97,7 @@ class BayesFit:
     spreads: tuple[Array | None, ...] = ()  # per model: the jackknife covariance of its mean (m^2)
     hypers: tuple[Hyper, ...] = ()  # every candidate's latest hyperparameters (warm starts)
     weights: tuple[float, ...] = (1.0,)  # the models' weights in the mixture
-    scores: tuple[float, ...] = ()  # their held-out log scores at the last hyperparameter refit
+    scores: tuple[float, ...] = ()  # their summed held-out log scores at the last hyperparameter refit
 
     @property
     def model(self) -> int:
@@ -116,7 +117,7 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior).
     Several residual ``models`` (``starts``: one start each) are each fitted (MAP under their
     hyperprior) and averaged, weighted by their held-out scores (:func:`held_out_score`,
-    pseudo-BMA); without a hyperparameter refit the previous ``weights`` and the ``starts`` are
+    pseudo-BMA+: :func:`score_weights`); without a hyperparameter refit the previous ``weights`` and the ``starts`` are
     kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed with its
     hyperparameters, else the previous one in ``spreads`` is kept, and added to its posterior.
     Pure: safe in a worker thread."""
@@ -130,9 +131,12 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
                 for m, h0 in zip(models, starts, strict=True)]
         hypers, posts = tuple(h for h, _ in fits), [p for _, p in fits]
         if k > 1:
-            scores = tuple(held_out_score(m.kind, X, y, w, h, prior, p.mode)
+            blocks = tuple(held_out_score(m.kind, X, y, w, h, prior, p.mode)
                            for m, (h, p) in zip(models, fits, strict=True))
-        weights, spreads = score_weights(scores) if k > 1 else (1.0,), ()
+            weights, scores = score_weights(blocks), tuple(float(b.sum()) for b in blocks)
+        else:
+            weights = (1.0,)
+        spreads = ()
     weights = weights if weights is not None else (1.0,) + (0.0,) * (k - 1)
     parts: list[tuple[float, ApPosterior]] = []
     kept: list[Array | None] = []
@@ -148,12 +152,17 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     return replace(fit, hyper=hypers[fit.model])
 
 
-def score_weights(scores: tuple[float, ...]) -> tuple[float, ...]:
-    """Pseudo-BMA weights ``exp(score) / sum exp(score)`` (Yao et al. 2018), the ones below
-    MIX_MIN_WEIGHT dropped and the rest renormalised."""
-    s = np.asarray(scores)
-    p = np.exp(s - s.max())
-    p = np.where(p / p.sum() >= MIX_MIN_WEIGHT, p, 0.0)
+def score_weights(scores: tuple[Array, ...]) -> tuple[float, ...]:
+    """Pseudo-BMA+ weights (Yao et al. 2018, Eq. 9): the softmax of each model's summed held-out
+    block scores, averaged over Bayesian-bootstrap reweightings of the blocks, so that a lead
+    one block alone gives weighs less than one every block agrees on. Weights below
+    MIX_MIN_WEIGHT are dropped and the rest renormalised. Deterministic (a fixed draw)."""
+    s = np.array(scores)  # (models, blocks)
+    alpha = np.random.default_rng(BB_SEED).dirichlet(np.ones(s.shape[1]), BB_DRAWS)
+    z = s.shape[1] * alpha @ s.T  # (draws, models)
+    p = np.exp(z - z.max(1, keepdims=True))
+    p = (p / p.sum(1, keepdims=True)).mean(0)
+    p = np.where(p >= MIX_MIN_WEIGHT, p, 0.0)
     return tuple(float(v) for v in p / p.sum())
 
 
@@ -180,9 +189,9 @@ def _basis(X: Array, y: Array, prior: Gaussian2, c: Array) -> tuple[Array, Array
 
 
 def held_out_score(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
-                   c: Array) -> float:
+                   c: Array) -> Array:
     """Log predictive density of each of JACK_BLOCKS stretches of the path given the others
-    (:func:`agents.estimation.gp.block_cv_log_score`), the log-distance weights marginalised at
+    (:func:`agents.estimation.gp.block_cv_log_score`, per block), the log-distance weights marginalised at
     AP ``c``: how well a residual model predicts readings where the robot has not been."""
     H, r = _basis(X, y, prior, c)
     return block_cv_log_score(kind, X, r, hyper, _blocks(len(y)), H @ prior.cov @ H.T, 1.0 / w)

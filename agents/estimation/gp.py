@@ -135,8 +135,9 @@ def log_marginal_likelihood(
 
 
 def block_cv_log_score(kind: KernelName, X: Array, r: Array, hyper: Hyper, blocks: NDArray[np.int_],
-                       extra: Array | None = None, noise_scale: Array | None = None) -> float:
-    """Held-out log predictive density of each block of ``r`` given all the others, summed.
+                       extra: Array | None = None, noise_scale: Array | None = None) -> Array:
+    """Held-out log predictive density of each block of ``r`` given all the others, per block
+    (in the order of the sorted labels).
 
     R&W Eq. 5.12 with blocks instead of single points: with ``P = C^{-1}`` for the joint
     covariance ``C`` (kernel, noise, ``extra``), block ``b`` given the rest is Gaussian with
@@ -151,17 +152,18 @@ def block_cv_log_score(kind: KernelName, X: Array, r: Array, hyper: Hyper, block
     if extra is not None:
         C += extra
     L, info = lapack.dpotrf(C, lower=1, clean=1, overwrite_a=1)
+    labels = np.unique(blocks)
     if info != 0:
-        return -np.inf
+        return np.full(len(labels), -np.inf)
     P = cho_solve((L, True), np.eye(len(r)), check_finite=False)
     Pr = P @ r
-    total = 0.0
-    for b in np.unique(blocks):
+    out = np.empty(len(labels))
+    for k, b in enumerate(labels):
         idx = np.flatnonzero(blocks == b)
         Lb = np.linalg.cholesky(P[np.ix_(idx, idx)])
         z = solve_triangular(Lb, Pr[idx], lower=True, check_finite=False)  # e^T P_bb e = z^T z
-        total += -0.5 * z @ z + np.log(np.diag(Lb)).sum() - 0.5 * len(idx) * LOG_2PI
-    return float(total)
+        out[k] = -0.5 * z @ z + np.log(np.diag(Lb)).sum() - 0.5 * len(idx) * LOG_2PI
+    return out
 
 
 def fit_hyperparameters(

@@ -187,10 +187,10 @@ def test_block_cv_score_equals_conditional_gaussians(kind: str) -> None:
     scale = np.random.default_rng(1).uniform(0.5, 2.0, len(y))
     blocks = np.arange(len(y)) * 4 // len(y)
     C = kernel(kind, X, X, h.signal_var, h.length) + np.diag(h.noise_var * scale) + extra
-    want = 0.0
+    want = []
     for b in range(4):
         i, o = blocks == b, blocks != b
         gain = C[np.ix_(i, o)] @ np.linalg.inv(C[np.ix_(o, o)])
-        want += multivariate_normal(gain @ r[o], C[np.ix_(i, i)] - gain @ C[np.ix_(o, i)]).logpdf(r[i])
+        want.append(multivariate_normal(gain @ r[o], C[np.ix_(i, i)] - gain @ C[np.ix_(o, i)]).logpdf(r[i]))
     got = block_cv_log_score(kind, X, r, h, blocks, extra, scale)
-    assert got == pytest.approx(want, rel=1e-8)
+    np.testing.assert_allclose(got, want, rtol=1e-8)
