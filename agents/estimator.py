@@ -67,6 +67,7 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 JACK_SCALE = 2.0
 MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)
 BB_DRAWS, BB_SEED = 256, 0  # the Bayesian bootstrap of the model weights
+WEIGHT_MEMORY = 0.5  # share of the previous refit's model weights kept at each refit
 
 T = TypeVar("T")
 
@@ -133,7 +134,7 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
         if k > 1:
             blocks = tuple(held_out_score(m.kind, X, y, w, h, prior, p.mode)
                            for m, (h, p) in zip(models, fits, strict=True))
-            weights, scores = score_weights(blocks), tuple(float(b.sum()) for b in blocks)
+            weights, scores = smooth_weights(weights, score_weights(blocks)), tuple(float(b.sum()) for b in blocks)
         else:
             weights = (1.0,)
         spreads = ()
@@ -164,6 +165,17 @@ def score_weights(scores: tuple[Array, ...]) -> tuple[float, ...]:
     p = (p / p.sum(1, keepdims=True)).mean(0)
     p = np.where(p >= MIX_MIN_WEIGHT, p, 0.0)
     return tuple(float(v) for v in p / p.sum())
+
+
+def smooth_weights(prev: tuple[float, ...] | None, now: tuple[float, ...]) -> tuple[float, ...]:
+    """The new weights averaged with the previous refit's (WEIGHT_MEMORY of them): a maximum
+    likelihood fit can jump between local optima from one refit to the next, and an estimate that
+    jumps with it misleads whatever steers by it (a rendezvous chased it apart)."""
+    if prev is None or len(prev) != len(now):
+        return now
+    mixed = WEIGHT_MEMORY * np.asarray(prev) + (1.0 - WEIGHT_MEMORY) * np.asarray(now)
+    mixed = np.where(mixed >= MIX_MIN_WEIGHT, mixed, 0.0)
+    return tuple(float(v) for v in mixed / mixed.sum())
 
 
 def _fit_hyper(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
