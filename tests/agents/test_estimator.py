@@ -4,12 +4,22 @@ makes its ellipse honest; the scenario's ``agent.gp`` reaches the fit."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
 from agents.estimation.kernels import kernel
 from agents.estimation.relative import CHI2_95_2D
-from agents.estimator import AUTO_MODELS, JACK_SCALE, EstimatorConfig, ResidualModel, fit_bayes
+from agents.estimator import (
+    AUTO_MODELS,
+    JACK_SCALE,
+    MIX_MIN_WEIGHT,
+    EstimatorConfig,
+    ResidualModel,
+    fit_bayes,
+    score_weights,
+    smooth_weights,
+)
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
@@ -63,3 +73,19 @@ def test_scenario_gp_section_reaches_the_fit() -> None:
     assert default.kernel == "rbf" and default.residuals == AUTO_MODELS
     pinned = load_scenario(SCENARIOS / "paper_3robots.yaml", ["agent.gp.kernel=rbf"])
     assert EstimatorConfig.from_scenario(pinned.agent).residuals == (ResidualModel("rbf"),)
+
+
+def test_model_weights_follow_held_out_scores_and_move_gradually() -> None:
+    """Equal block scores: equal weights; a lead every block agrees on: (nearly) all the weight;
+    a lead from one block alone: less than the same total lead spread over all blocks (pseudo-BMA+).
+    Weights keep half of the previous refit's and never keep a model below MIX_MIN_WEIGHT."""
+    same = np.array([-100.0, -90.0, -95.0, -99.0, -97.0])
+    assert score_weights((same, same)) == pytest.approx((0.5, 0.5))
+    assert score_weights((same, same - 3.0)) == (1.0, 0.0)
+    one_block = score_weights((same, same + np.array([4.0, 0.0, 0.0, 0.0, 0.0])))
+    every_block = score_weights((same, same + 0.8))
+    assert 0.5 < one_block[1] < every_block[1] < 1.0
+    assert smooth_weights(None, (0.2, 0.8)) == (0.2, 0.8)
+    assert smooth_weights((1.0, 0.0), (0.0, 1.0)) == pytest.approx((0.5, 0.5))
+    w = smooth_weights((1.0, 0.0), (1.0 - MIX_MIN_WEIGHT, MIX_MIN_WEIGHT))
+    assert w == (1.0, 0.0)
