@@ -118,9 +118,11 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     variance is ``s_n^2 / w``, in the hyperparameter fit as in the posterior).
     Several residual ``models`` (``starts``: one start each) are each fitted (MAP under their
     hyperprior) and averaged, weighted by their held-out scores (:func:`held_out_score`,
-    pseudo-BMA+: :func:`score_weights`); without a hyperparameter refit the previous ``weights`` and the ``starts`` are
-    kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed with its
-    hyperparameters, else the previous one in ``spreads`` is kept, and added to its posterior.
+    pseudo-BMA+: :func:`score_weights`) averaged with the previous ``weights``
+    (:func:`smooth_weights`); without a hyperparameter refit the previous ``weights`` and the
+    ``starts`` are kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed
+    with its hyperparameters, else the previous one in ``spreads`` is kept, and added to its
+    posterior.
     Pure: safe in a worker thread."""
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
     k = len(models)
