@@ -151,8 +151,7 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
                 spread = jackknife_spread(m.kind, X, y, w, h, prior, box, grid, levels)
             parts.append((weights[i], inflate(post, spread)))
         kept.append(spread)
-    fit = BayesFit(hypers[0], mixture(parts), tuple(kept), hypers, weights, scores)
-    return replace(fit, hyper=hypers[fit.model])
+    return BayesFit(hypers[int(np.argmax(weights))], mixture(parts), tuple(kept), hypers, weights, scores)
 
 
 def score_weights(scores: tuple[Array, ...]) -> tuple[float, ...]:
@@ -164,9 +163,7 @@ def score_weights(scores: tuple[Array, ...]) -> tuple[float, ...]:
     alpha = np.random.default_rng(BB_SEED).dirichlet(np.ones(s.shape[1]), BB_DRAWS)
     z = s.shape[1] * alpha @ s.T  # (draws, models)
     p = np.exp(z - z.max(1, keepdims=True))
-    p = (p / p.sum(1, keepdims=True)).mean(0)
-    p = np.where(p >= MIX_MIN_WEIGHT, p, 0.0)
-    return tuple(float(v) for v in p / p.sum())
+    return _drop_light((p / p.sum(1, keepdims=True)).mean(0))
 
 
 def smooth_weights(prev: tuple[float, ...] | None, now: tuple[float, ...]) -> tuple[float, ...]:
@@ -175,9 +172,13 @@ def smooth_weights(prev: tuple[float, ...] | None, now: tuple[float, ...]) -> tu
     jumps with it misleads whatever steers by it (a rendezvous chased it apart)."""
     if prev is None or len(prev) != len(now):
         return now
-    mixed = WEIGHT_MEMORY * np.asarray(prev) + (1.0 - WEIGHT_MEMORY) * np.asarray(now)
-    mixed = np.where(mixed >= MIX_MIN_WEIGHT, mixed, 0.0)
-    return tuple(float(v) for v in mixed / mixed.sum())
+    return _drop_light(WEIGHT_MEMORY * np.asarray(prev) + (1.0 - WEIGHT_MEMORY) * np.asarray(now))
+
+
+def _drop_light(p: Array) -> tuple[float, ...]:
+    """Weights ``p`` without those below MIX_MIN_WEIGHT, renormalised."""
+    p = np.where(p >= MIX_MIN_WEIGHT, p, 0.0)
+    return tuple(float(v) for v in p / p.sum())
 
 
 def _fit_hyper(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
