@@ -35,7 +35,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
-from scipy.linalg import cho_solve
+from scipy.linalg import cho_solve, solve_triangular
 from scipy.special import logsumexp
 
 from swarm.errors import EstimationError
@@ -158,17 +158,16 @@ class DenseNoise:
         except np.linalg.LinAlgError:
             raise EstimationError("noise covariance: expected positive definite, got a failed Cholesky") from None
         self.logdet = float(2.0 * np.log(np.diag(self.L)).sum())
-        self._Kinv: Array | None = None
 
     def solve(self, v: Array) -> Array:
         return cho_solve((self.L, True), v, check_finite=False)
 
     def quad_rows(self, G: Array) -> Array:
-        """``diag(G K^-1 G^T)`` for candidate rows ``G`` of shape (n, M): one GEMM with ``K^-1``
-        (formed once per posterior, reused by every level)."""
-        if self._Kinv is None:
-            self._Kinv = cho_solve((self.L, True), np.eye(len(self.L)), check_finite=False)
-        return np.einsum("ij,ij->i", G @ self._Kinv, G)
+        """``diag(G K^-1 G^T) = |L^-1 g_i|^2`` for candidate rows ``G`` of shape (n, M): one
+        triangular solve for all candidates (half the flops of a product with ``K^-1``, and
+        ``K^-1`` is never formed)."""
+        Z = solve_triangular(self.L, G.T, lower=True, check_finite=False)
+        return np.einsum("ij,ij->j", Z, Z)
 
 
 class CellNoise:
@@ -196,11 +195,11 @@ class CellNoise:
 
 def log_distance(C: Array, X: Array) -> Array:
     """``g(c) = -10 log10 max(|x - c|, D_MIN)`` for candidates ``C`` (n, 2) and samples ``X`` (M, 2)."""
-    dx = C[:, 0, None] - X[None, :, 0]
-    d2 = dx * dx
-    dy = C[:, 1, None] - X[None, :, 1]
-    d2 += dy * dy
-    np.maximum(d2, D_MIN * D_MIN, out=d2)
+    # |c - x|^2 = |c|^2 + |x|^2 - 2 c.x: one GEMM instead of four passes over the (n, M) array
+    d2 = C @ (-2.0 * X.T)
+    d2 += (C * C).sum(1)[:, None]
+    d2 += (X * X).sum(1)[None, :]
+    np.maximum(d2, D_MIN * D_MIN, out=d2)  # also clips the rounding of the expansion at x = c
     np.log(d2, out=d2)
     d2 *= -5.0 / np.log(10.0)  # 10 log10 d = 5 log10 d^2
     return d2
