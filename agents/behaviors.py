@@ -63,13 +63,22 @@ def _new_goal(pose: tuple[float, float, float], rng: np.random.Generator,
     return (pose[0] + dist * math.cos(ang), pose[1] + dist * math.sin(ang))
 
 
+# ticks without getting closer to the goal: the way is blocked (a wall, another robot), give it up
+STALL_TICKS = 30
+
+
+def just_stalled(st: WalkState) -> bool:
+    """Whether the current goal was given up this tick for not getting closer (:func:`_advance`)."""
+    return st.stalled == STALL_TICKS + 1
+
+
 def _advance(st: WalkState, pose: tuple[float, float, float], lim: MotionLimits,
              redraw: bool) -> tuple[WalkState, bool]:
     if st.goal is None or redraw:
         return st, True
     d = math.hypot(st.goal[0] - pose[0], st.goal[1] - pose[1])
     stalled = 0 if d < st.best - 0.01 else st.stalled + 1
-    need = d < lim.goal_tolerance * 2 or stalled > 30 or st.age > 400
+    need = d < lim.goal_tolerance * 2 or stalled > STALL_TICKS or st.age > 400
     return replace(st, age=st.age + 1, best=min(st.best, d), stalled=stalled), need
 
 

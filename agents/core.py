@@ -9,14 +9,23 @@ from __future__ import annotations
 
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.behaviors import MotionLimits, WalkState, explore, meeting, random_walk, rendezvous, source_seek
+from agents.behaviors import (
+    MotionLimits,
+    WalkState,
+    explore,
+    just_stalled,
+    meeting,
+    random_walk,
+    rendezvous,
+    source_seek,
+)
 from agents.checkpoint import Checkpoint, Journal
 from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix, alignment, cell_map
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
@@ -31,7 +40,7 @@ from agents.estimation.trust import (
     misfit_outliers,
 )
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
-from agents.explore import Belief, plan_goal
+from agents.explore import Belief, Blocked, plan_goal
 from agents.realtime import GOSSIP_BUDGET_PER_S
 from agents.trust import TrustBook
 from swarm.faults import REPLAY_LAG_TICKS, gossip_at, replayed, silent, tampered
@@ -53,6 +62,7 @@ from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
+BLOCKED_MEMORY = 16  # explore: the last stalls remembered (the walls a robot has bumped into)
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
@@ -167,6 +177,7 @@ class AgentCore:
         self.gossip_every = 1 if self.lockstep else max(
             1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
         self._plan: tuple[int, Future[tuple[float, float]]] | None = None  # explore: (tick asked, the worker's job)
+        self._blocked: deque[Blocked] = deque(maxlen=BLOCKED_MEMORY)  # explore: the ways that stalled
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
         self.recovered = 0  # samples fetched from the world's history after a restart
@@ -690,10 +701,15 @@ class AgentCore:
         if belief is None:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
             return lin, ang
+        goal = self.walk.goal
         self.walk, lin, ang, want = explore(self.walk, self.pose, self.limits, planned)
+        if goal is not None and just_stalled(self.walk):
+            self._blocked.append((self.pose[0], self.pose[1],
+                                  math.atan2(goal[1] - self.pose[1], goal[0] - self.pose[0])))
         if want and self._plan is None and planned is None:
             step = self.sc.robots.max_speed * self.sc.dt
-            self._plan = (self.tick, self.estimator.run_async(plan_goal, self.pose, belief, step))
+            self._plan = (self.tick, self.estimator.run_async(plan_goal, self.pose, belief, step,
+                                                              tuple(self._blocked)))
         return lin, ang
 
     def close(self) -> None:

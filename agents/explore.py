@@ -34,6 +34,12 @@ SIGMA_SPREAD = 1.5  # sigma points at +-1.5 sd along the posterior's axes
 # there would park every robot on the AP, where its posterior grows overconfident (95 % coverage
 # fell to 0.77 over 1800 ticks with a 5 cm floor) and it stops exploring.
 NEAR_FIELD_M = 0.25
+# A robot does not know where the arena's walls are in its own frame; it learns them by stalling.
+# A candidate heading within BLOCKED_HALF_ANGLE of a way that stalled within BLOCKED_RADIUS_M of
+# the robot is left out (a planner that keeps choosing the way into a wall parks the robot there).
+BLOCKED_RADIUS_M = 0.3
+BLOCKED_HALF_ANGLE = math.pi / 3
+Blocked = tuple[float, float, float]  # (x, y, heading) of a stall, own frame
 
 
 @dataclass(frozen=True)
@@ -74,8 +80,22 @@ def expected_trace(pose: tuple[float, float, float], goals: Array, b: Belief, st
     return np.trace(np.linalg.inv(info), axis1=-2, axis2=-1).mean(1)
 
 
-def plan_goal(pose: tuple[float, float, float], b: Belief, step: float) -> tuple[float, float]:
-    """The candidate goal with the lowest expected posterior trace (ties: the first)."""
+def open_ways(pose: tuple[float, float, float], goals: Array, blocked: tuple[Blocked, ...]) -> Array:
+    """(K,) bool: the goals whose heading from ``pose`` no nearby stall has blocked (all of them
+    if every heading is blocked: better to try again than to stop)."""
+    heading = np.arctan2(goals[:, 1] - pose[1], goals[:, 0] - pose[0])
+    ok = np.ones(len(goals), bool)
+    for x, y, h in blocked:
+        if math.hypot(x - pose[0], y - pose[1]) <= BLOCKED_RADIUS_M:
+            ok &= np.cos(heading - h) < math.cos(BLOCKED_HALF_ANGLE)
+    return ok if ok.any() else np.ones(len(goals), bool)
+
+
+def plan_goal(pose: tuple[float, float, float], b: Belief, step: float,
+              blocked: tuple[Blocked, ...] = ()) -> tuple[float, float]:
+    """The open candidate goal (:func:`open_ways`) with the lowest expected posterior trace
+    (ties: the first)."""
     goals = candidates(pose)
-    best = int(np.argmin(expected_trace(pose, goals, b, step)))
+    score = np.where(open_ways(pose, goals, blocked), expected_trace(pose, goals, b, step), np.inf)
+    best = int(np.argmin(score))
     return float(goals[best, 0]), float(goals[best, 1])

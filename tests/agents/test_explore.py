@@ -8,7 +8,17 @@ import numpy as np
 import pytest
 
 from agents.core import AgentCore
-from agents.explore import LN10, Belief, candidates, expected_trace, plan_goal, sigma_points
+from agents.explore import (
+    BLOCKED_HALF_ANGLE,
+    BLOCKED_RADIUS_M,
+    LN10,
+    Belief,
+    candidates,
+    expected_trace,
+    open_ways,
+    plan_goal,
+    sigma_points,
+)
 from tests.agents.test_core import _scenario, _sense
 
 B = Belief(mean=np.array([1.0, 0.5]), cov=np.array([[0.30, 0.05], [0.05, 0.10]]), eta=3.0, residual_var=8.0)
@@ -66,6 +76,29 @@ def test_a_sharper_posterior_needs_the_way_less() -> None:
     gain = np.trace(B.cov) - expected_trace(pose, g, B, 0.0066)
     gain_tight = np.trace(tight.cov) - expected_trace(pose, g, tight, 0.0066)
     assert (gain_tight < gain).all()
+
+
+def test_a_way_that_stalled_nearby_is_not_chosen_again_and_far_stalls_do_not_count() -> None:
+    """A robot at a wall whose belief pulls it through the wall: after one stall that way the
+    planner picks another heading (a planner without the memory parked a rendezvous robot
+    against the arena's wall for 400 ticks)."""
+    pose = (0.0, 0.0, 0.0)
+    goals = candidates(pose)
+    best = np.array(plan_goal(pose, B, 0.0066))
+    heading = math.atan2(best[1], best[0])
+    stall = (0.05, 0.0, heading)  # within BLOCKED_RADIUS_M
+    other = np.array(plan_goal(pose, B, 0.0066, (stall,)))
+    turn = math.atan2(other[1], other[0]) - heading
+    assert math.cos(turn) < math.cos(BLOCKED_HALF_ANGLE)
+    # the chosen goal is the best of the open ones
+    ok = open_ways(pose, goals, (stall,))
+    scores = expected_trace(pose, goals, B, 0.0066)
+    assert tuple(other) == tuple(goals[ok][int(np.argmin(scores[ok]))])
+    far = (BLOCKED_RADIUS_M + 0.5, 0.0, heading)
+    assert plan_goal(pose, B, 0.0066, (far,)) == tuple(best)
+    # every heading blocked: try them all again rather than stop
+    around = tuple((0.0, 0.0, a) for a in np.linspace(-math.pi, math.pi, 7))
+    assert open_ways(pose, goals, around).all()
 
 
 @pytest.mark.parametrize("background", [False, True])
