@@ -139,14 +139,25 @@ def rendezvous(st: WalkState, pose: tuple[float, float, float], rng: np.random.G
                lim: MotionLimits, neighbors: list[tuple[float, float, np.ndarray]],
                tolerance: float = MEET_TOLERANCE_M) -> tuple[WalkState, float, float]:
     """Toward the mean of the neighbours' estimates and the own position; stop only when
-    :func:`meeting` says ``met`` (a caller explores while it says ``unsure``). Neighbours are
+    :func:`meeting` says ``met`` and that point is reached (a caller explores while it says
+    ``unsure``). Neighbours are
     ``(x, y, 2x2 covariance)`` relative to the robot."""
     if not neighbors:
         return random_walk(st, pose, rng, lim, reach=0.5)
-    if meeting(neighbors, tolerance) == "met":
-        return replace(st, converged=True), 0.0, 0.0
     pts = np.array([*[(pose[0] + x, pose[1] + y) for x, y, _ in neighbors], pose[:2]])
     mx, my = pts.mean(0)
     goal = (float(mx), float(my))
-    lin, ang = go_to(pose, goal, replace(lim, goal_tolerance=tolerance / 6))
+    near = replace(lim, goal_tolerance=tolerance / 6)
+    if meeting(neighbors, tolerance) == "met":
+        # met: close in on the common meeting point, then stand still there
+        return replace(st, goal=goal, converged=True), *go_to(pose, goal, near)
+    if math.hypot(mx - pose[0], my - pose[1]) < tolerance / 2:
+        # the meeting point is here and a neighbour is not: robots whose estimates disagree
+        # would each sit at its own meeting point and learn nothing more; head for the nearest
+        # neighbour still far instead
+        far = [(math.hypot(x, y), x, y) for x, y, _ in neighbors if math.hypot(x, y) >= tolerance]
+        if far:
+            _, x, y = min(far)
+            goal = (pose[0] + x, pose[1] + y)
+    lin, ang = go_to(pose, goal, near)
     return replace(st, goal=goal, converged=False), lin, ang

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.behaviors import (
+    STALL_TICKS,
     MotionLimits,
     WalkState,
     explore,
@@ -62,6 +63,8 @@ from swarm.scenario import Scenario
 
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
+DETOUR_TICKS = 90  # rendezvous: explore this long when the way to the meeting point is blocked
+STALL_MOVE_M = 0.01  # rendezvous: driving without moving this far for STALL_TICKS is being blocked
 BLOCKED_MEMORY = 16  # explore: the last stalls remembered (the walls a robot has bumped into)
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
@@ -178,6 +181,8 @@ class AgentCore:
             1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
         self._plan: tuple[int, Future[tuple[float, float]]] | None = None  # explore: (tick asked, the worker's job)
         self._blocked: deque[Blocked] = deque(maxlen=BLOCKED_MEMORY)  # explore: the ways that stalled
+        self._push: tuple[float, float, int] | None = None  # rendezvous: (x, y) driving from, ticks
+        self._detour_until = -1  # rendezvous: explore until this tick (the way was blocked)
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
         self.recovered = 0  # samples fetched from the world's history after a restart
@@ -670,13 +675,36 @@ class AgentCore:
         elif behavior == "rendezvous":
             # neighbours relative to this robot (estimates are in its own frame, as its pose)
             rel = [(n.x - self.pose[0], n.y - self.pose[1], np.array(n.cov)) for n in neighbors.values()]
-            if rel and meeting(rel) == "unsure":
-                lin, ang = self._explore()  # the others seem near, but who knows: sharpen the estimates
+            if self.tick < self._detour_until or (rel and meeting(rel) == "unsure"):
+                # the others seem near, but who knows (or the way is blocked): sharpen the estimates
+                lin, ang = self._explore()
             else:
                 self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, rel)
+                if self._pushing_in_vain(lin) and self.walk.goal is not None:
+                    goal = self.walk.goal
+                    self._blocked.append((self.pose[0], self.pose[1],
+                                          math.atan2(goal[1] - self.pose[1], goal[0] - self.pose[0])))
+                    self._detour_until = self.tick + DETOUR_TICKS
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
         return lin, ang
+
+    def _pushing_in_vain(self, lin: float) -> bool:
+        """Rendezvous: whether the robot has driven for STALL_TICKS without moving STALL_MOVE_M
+        (another robot or a wall in the way: two robots heading for each other's estimates
+        pushed against each other for 400 ticks)."""
+        if lin <= 0.0:
+            self._push = None
+            return False
+        x, y = self.pose[0], self.pose[1]
+        if self._push is None or math.hypot(x - self._push[0], y - self._push[1]) > STALL_MOVE_M:
+            self._push = (x, y, 0)
+            return False
+        self._push = (self._push[0], self._push[1], self._push[2] + 1)
+        if self._push[2] <= STALL_TICKS:
+            return False
+        self._push = None
+        return True
 
     def _belief(self) -> Belief | None:
         """The least-known AP's posterior, for the explore planner (None before the first fit)."""

@@ -64,6 +64,18 @@ def test_rendezvous_stops_only_when_every_95_region_is_within_tolerance() -> Non
     assert not st.converged and lin > 0 and st.goal == pytest.approx((2 / 3, 0.2 / 3))
 
 
+def test_rendezvous_at_its_meeting_point_with_a_neighbour_far_heads_for_that_neighbour() -> None:
+    """Neighbours estimated on either side: the mean is here, but one of them is not. Robots whose
+    estimates disagree would each sit at their own meeting point and learn nothing more
+    (rendezvous_close seed 9 sat 0.7 m apart for 300 ticks)."""
+    lim = MotionLimits()
+    sharp = 0.01**2 * np.eye(2)
+    either_side = [(0.6, 0.0, sharp), (-0.9, 0.3, sharp)]
+    assert meeting(either_side) == "far"
+    st, lin, _ = rendezvous(WalkState(), (0.0, 0.0, 0.0), np.random.default_rng(0), lim, either_side)
+    assert not st.converged and st.goal == pytest.approx((0.6, 0.0)) and lin > 0
+
+
 def _spread(t: Truth) -> float:
     return max(math.dist((a.x, a.y), (b.x, b.y)) for a, b in itertools.combinations(t.robots.values(), 2))
 
@@ -75,6 +87,16 @@ def test_rendezvous_meets_using_only_hgp_rl_estimates() -> None:
     assert first > 2.5
     assert last < 0.25 * first, (first, last)
     assert run.rejected_cmds == 0
+
+
+@pytest.mark.timeout(300)
+def test_rendezvous_from_close_starts_gets_past_a_robot_in_the_way() -> None:
+    """rendezvous_close seed 9: two robots heading for each other's estimates pushed against each
+    other for 400 ticks (final spread 0.78 m of 1.62); a robot blocked on its way explores."""
+    sc = load_scenario(SCENARIOS / "rendezvous_close.yaml", ["seed=9"])
+    run = simulate(sc)
+    first, last = _spread(run.truth[0]), _spread(run.truth[-1])
+    assert last <= 0.35 * first, (first, last)
 
 
 def _ap_errors(sc_sets: list[str]) -> list[float]:
