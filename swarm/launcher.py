@@ -42,7 +42,12 @@ DISK_PROBE_BYTES = 256 * 1024  # what a restarted child would need at least, wri
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
 # about 60 MB and 0.1 ms of CPU a tick; the logger's part is always written)
 AGENT_MAPS_MAX_ROBOTS = 5
-REFIT_MACHINE_SHARE = 0.15  # of the cores, for all agents' refits together (real time)
+# Real time: the agents' refits get what the machine has left after their cycles (an estimated
+# CYCLE_MS_ESTIMATE of CPU per agent-tick, RESULTS 15: 1.7-2.4 ms at 3-50 robots), up to
+# REFIT_BUSY_TARGET of the cores in all, and never less than REFIT_MIN_SHARE of them
+REFIT_BUSY_TARGET = 0.7
+REFIT_MIN_SHARE = 0.05
+CYCLE_MS_ESTIMATE = 2.5
 PROGRESS_TRUTH_TICKS = 50  # truth kept to score the live estimates, which lag a little
 PLAIN_PROGRESS_S = 5.0
 PROGRESS_RING = 64
@@ -196,11 +201,14 @@ def run_certs(sc: Scenario, out: Path) -> Path | None:
 
 
 def refit_budget_ms(sc: Scenario) -> float:
-    """Each agent's refit CPU per sample when all of them share this machine: together at most
-    ``REFIT_MACHINE_SHARE`` of its cores, and never more than an agent alone would take."""
+    """Each agent's refit CPU per sample when all of them share this machine: what is left of
+    ``REFIT_BUSY_TARGET`` of its cores after every agent's cycle (at least ``REFIT_MIN_SHARE`` of
+    the cores), shared equally, and never more than an agent alone would take. On 2 cores: 4 ms
+    at 3 robots and 30 Hz, 2.2 ms at 10, 0.3 ms at 50 robots and 10 Hz."""
     cores = psutil.cpu_count(logical=True) or 1
-    per_s = REFIT_MACHINE_SHARE * cores * 1e3 / sc.robots.count
-    return min(REALTIME_REFIT_MS_PER_SAMPLE, per_s * sc.dt / sc.speed)
+    n, rate = sc.robots.count, sc.speed / sc.dt
+    left = max(REFIT_BUSY_TARGET * cores * 1e3 - n * rate * CYCLE_MS_ESTIMATE, REFIT_MIN_SHARE * cores * 1e3)
+    return min(REALTIME_REFIT_MS_PER_SAMPLE, left / n / rate)
 
 
 def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str,
