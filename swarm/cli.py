@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
+from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
 from swarm.errors import InputError, SwarmError
 from swarm.scenario import Scenario, load_scenario
 
@@ -76,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--viewer-url", metavar="URL", help="also stream the maps live to this rerun viewer")
     a.add_argument("--peer-deadline", type=float, default=5.0)
     a.add_argument("--refit-budget", type=float, metavar="MS",
-                   help="real time: refit worker CPU per sample, ms (default 1.0; swarm run shares the machine)")
+                   help=f"real time: refit worker CPU per sample, ms (default {REALTIME_REFIT_MS_PER_SAMPLE:g}; "
+                   "swarm run shares the machine)")
     a.add_argument("--checkpoint", metavar="FILE",
                    help="journal samples to FILE as they come; if FILE exists, resume from it (a restart)")
     a.add_argument("--sense", choices=["world", "ros2"], default="world",
