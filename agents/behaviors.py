@@ -67,11 +67,6 @@ def _new_goal(pose: tuple[float, float, float], rng: np.random.Generator,
 STALL_TICKS = 30
 
 
-def just_stalled(st: WalkState) -> bool:
-    """Whether the current goal was given up this tick for not getting closer (:func:`_advance`)."""
-    return st.stalled == STALL_TICKS + 1
-
-
 def _advance(st: WalkState, pose: tuple[float, float, float], lim: MotionLimits,
              redraw: bool) -> tuple[WalkState, bool]:
     if st.goal is None or redraw:

@@ -21,7 +21,6 @@ from agents.behaviors import (
     MotionLimits,
     WalkState,
     explore,
-    just_stalled,
     meeting,
     random_walk,
     rendezvous,
@@ -64,7 +63,7 @@ from swarm.scenario import Scenario
 HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
 DETOUR_TICKS = 90  # rendezvous: explore this long when the way to the meeting point is blocked
-STALL_MOVE_M = 0.01  # rendezvous: driving without moving this far for STALL_TICKS is being blocked
+STALL_MOVE_M = 0.01  # driving without moving this far for STALL_TICKS is being blocked
 BLOCKED_MEMORY = 16  # explore: the last stalls remembered (the walls a robot has bumped into)
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
@@ -680,19 +679,20 @@ class AgentCore:
                 lin, ang = self._explore()
             else:
                 self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, rel)
-                if self._pushing_in_vain(lin) and self.walk.goal is not None:
-                    goal = self.walk.goal
-                    self._blocked.append((self.pose[0], self.pose[1],
-                                          math.atan2(goal[1] - self.pose[1], goal[0] - self.pose[0])))
+                if self._pushing_in_vain(lin):
                     self._detour_until = self.tick + DETOUR_TICKS
+                return lin, ang
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
+            return lin, ang
+        self._pushing_in_vain(lin)  # explore: remembers the way as blocked
         return lin, ang
 
     def _pushing_in_vain(self, lin: float) -> bool:
-        """Rendezvous: whether the robot has driven for STALL_TICKS without moving STALL_MOVE_M
-        (another robot or a wall in the way: two robots heading for each other's estimates
-        pushed against each other for 400 ticks)."""
+        """Whether the robot has driven forward for STALL_TICKS without moving STALL_MOVE_M (a
+        wall, the arena's border or another robot in the way: two rendezvous robots heading for
+        each other's estimates pushed against each other for 400 ticks); if so, its heading from
+        here is remembered as blocked for the explore planner."""
         if lin <= 0.0:
             self._push = None
             return False
@@ -704,6 +704,7 @@ class AgentCore:
         if self._push[2] <= STALL_TICKS:
             return False
         self._push = None
+        self._blocked.append((x, y, self.pose[2]))
         return True
 
     def _belief(self) -> Belief | None:
@@ -729,11 +730,7 @@ class AgentCore:
         if belief is None:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
             return lin, ang
-        goal = self.walk.goal
         self.walk, lin, ang, want = explore(self.walk, self.pose, self.limits, planned)
-        if goal is not None and just_stalled(self.walk):
-            self._blocked.append((self.pose[0], self.pose[1],
-                                  math.atan2(goal[1] - self.pose[1], goal[0] - self.pose[0])))
         if want and self._plan is None and planned is None:
             step = self.sc.robots.max_speed * self.sc.dt
             self._plan = (self.tick, self.estimator.run_async(plan_goal, self.pose, belief, step,
