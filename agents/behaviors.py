@@ -63,7 +63,8 @@ def _new_goal(pose: tuple[float, float, float], rng: np.random.Generator,
     return (pose[0] + dist * math.cos(ang), pose[1] + dist * math.sin(ang))
 
 
-# ticks without getting closer to the goal: the way is blocked (a wall, another robot), give it up
+# ticks without getting closer to the goal (or, in the agent core, driving without moving): the
+# way is blocked (a wall, another robot), give it up
 STALL_TICKS = 30
 
 

@@ -64,7 +64,7 @@ HISTORY_TICKS = 64  # gossip kept per peer, to answer lockstep ticks exactly
 CHANNEL_SHARE_MAX_VAR = 0.3**2  # m^2 per axis: AP posterior tight enough to summarise the channel
 DETOUR_TICKS = 90  # rendezvous: explore this long when the way to the meeting point is blocked
 STALL_MOVE_M = 0.01  # driving without moving this far for STALL_TICKS is being blocked
-BLOCKED_MEMORY = 16  # explore: the last stalls remembered (the walls a robot has bumped into)
+BLOCKED_MEMORY = 16  # explore: the last blocked ways remembered (the walls a robot has bumped into)
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
@@ -179,8 +179,8 @@ class AgentCore:
         self.gossip_every = 1 if self.lockstep else max(
             1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
         self._plan: tuple[int, Future[tuple[float, float]]] | None = None  # explore: (tick asked, the worker's job)
-        self._blocked: deque[Blocked] = deque(maxlen=BLOCKED_MEMORY)  # explore: the ways that stalled
-        self._push: tuple[float, float, int] | None = None  # rendezvous: (x, y) driving from, ticks
+        self._blocked: deque[Blocked] = deque(maxlen=BLOCKED_MEMORY)  # explore: the ways driven in vain
+        self._push: tuple[float, float, int] | None = None  # (x, y) driving forward from, ticks since
         self._detour_until = -1  # rendezvous: explore until this tick (the way was blocked)
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
@@ -681,11 +681,8 @@ class AgentCore:
                 self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, rel)
                 if self._pushing_in_vain(lin):
                     self._detour_until = self.tick + DETOUR_TICKS
-                return lin, ang
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
-            return lin, ang
-        self._pushing_in_vain(lin)  # explore: remembers the way as blocked
         return lin, ang
 
     def _pushing_in_vain(self, lin: float) -> bool:
@@ -729,12 +726,13 @@ class AgentCore:
         belief = self._belief()
         if belief is None:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
-            return lin, ang
-        self.walk, lin, ang, want = explore(self.walk, self.pose, self.limits, planned)
-        if want and self._plan is None and planned is None:
-            step = self.sc.robots.max_speed * self.sc.dt
-            self._plan = (self.tick, self.estimator.run_async(plan_goal, self.pose, belief, step,
-                                                              tuple(self._blocked)))
+        else:
+            self.walk, lin, ang, want = explore(self.walk, self.pose, self.limits, planned)
+            if want and self._plan is None and planned is None:
+                step = self.sc.robots.max_speed * self.sc.dt
+                self._plan = (self.tick, self.estimator.run_async(plan_goal, self.pose, belief, step,
+                                                                  tuple(self._blocked)))
+        self._pushing_in_vain(lin)  # a way driven without moving is left out of the next plans
         return lin, ang
 
     def close(self) -> None:

@@ -204,7 +204,7 @@ def refit_budget_ms(sc: Scenario) -> float:
     """Each agent's refit CPU per sample when all of them share this machine: what is left of
     ``REFIT_BUSY_TARGET`` of its cores after every agent's cycle (at least ``REFIT_MIN_SHARE`` of
     the cores), shared equally, and never more than an agent alone would take. On 2 cores: 4 ms
-    at 3 robots and 30 Hz, 2.2 ms at 10, 0.3 ms at 50 robots and 10 Hz."""
+    at 3 robots and 30 Hz, 2.1 ms at 10, 0.3 ms at 50 robots and 10 Hz."""
     cores = psutil.cpu_count(logical=True) or 1
     n, rate = sc.robots.count, sc.speed / sc.dt
     left = max(REFIT_BUSY_TARGET * cores * 1e3 - n * rate * CYCLE_MS_ESTIMATE, REFIT_MIN_SHARE * cores * 1e3)
