@@ -1,8 +1,8 @@
 """Table of offline lockstep runs: one folder per run, named ``<scenario>-<seed>``, each with the
 ``summary.json`` of ``python -m swarm.experiments.offline``. Writes the per-seed records to
-``results.json`` beside this script and prints a markdown table.
+OUT (default: ``results.json`` beside this script) and prints a markdown table.
 
-    python docs/results/session12/summarize.py RUNS_DIR
+    python docs/results/session12/summarize.py RUNS_DIR [OUT]
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ def _key(p: Path) -> tuple[str, int]:
     return name, int(seed)
 
 
-def main(root: Path) -> None:
+def main(root: Path, out: Path) -> None:
     runs: dict[str, list[dict[str, float]]] = defaultdict(list)
     for f in sorted(root.glob("*/summary.json"), key=_key):
         d = json.loads(f.read_text())
         runs[_key(f)[0]].append({"seed": _key(f)[1], **{k: d[k] for k in KEYS}})
-    (Path(__file__).parent / "results.json").write_text(json.dumps(runs, indent=1))
+    out.write_text(json.dumps(runs, indent=1))
     print("| scenario | seeds | rel. RMSE m | last 10 % m | AP error m | AP 95 % coverage | rel. 95 % coverage "
           "| AP coverage per seed |")
     print("|---|---|---|---|---|---|---|---|")
@@ -39,4 +39,4 @@ def main(root: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    main(Path(sys.argv[1]), Path(sys.argv[2]) if len(sys.argv) > 2 else Path(__file__).parent / "results.json")
