@@ -65,19 +65,6 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 # errors underestimates them (neighbouring blocks share their bias); 2 is what held the truth at
 # 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
 JACK_SCALE = 2.0
-# Room-scale model discrepancy (Kennedy & O'Hagan 2001): walls, doorways and furniture bend a
-# building's field over metres in ways neither the log-distance law nor a fitted residual can
-# tell from the AP's position; without a prior on that, the position comes out biased and sure of
-# itself (Brynjarsdottir & O'Hagan 2014). A fixed squared-exponential covariance is added to the
-# building model's (Matérn 1/2) when the AP is inferred, not to the RBF's (near-iid shadowing: on
-# the paper's simulator it would only blur the law's gradient). It is not fitted: from the same
-# readings it is confounded with the position (modularisation, Liu, Bayarri & Berger 2009). Its
-# length is a room's (2 m and 3 m held multiroom's AP less often: a longer field looks like
-# path loss); its std trades multiroom's coverage against sharp ellipses on the real BLE floor
-# (3 dB: 0.78 / radius 3.0x the error; 4 dB: 0.81 / 3.1x; 5 dB: 0.84 / relative coverage 0.986;
-# docs/RESULTS.md, section 0, session 14)
-DISCREPANCY_LENGTH_M = 1.5
-DISCREPANCY_STD_DB = 3.0
 MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)
 BB_DRAWS, BB_SEED = 256, 0  # the Bayesian bootstrap of the model weights
 WEIGHT_MEMORY = 0.5  # share of the previous refit's model weights kept at each refit
@@ -91,7 +78,6 @@ class ResidualModel:
 
     kind: KernelName
     hyper_prior: HyperPrior | None = None
-    discrepancy_std_db: float = 0.0  # the room-scale discrepancy added when the AP is inferred
 
 
 # Indoor shadowing's few dB correlated over about a metre (Gudmundson 1991): the prior a short
@@ -100,7 +86,7 @@ BUILDING_PRIOR = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0
 # ``agent.gp.kernel: auto`` (the default): maximum-likelihood RBF (near-iid shadowing, the paper's
 # simulator) or Matérn 1/2 under the building prior, whichever predicts held-out stretches of
 # the robot's own path better
-AUTO_MODELS = (ResidualModel("rbf"), ResidualModel("matern12", BUILDING_PRIOR, DISCREPANCY_STD_DB))
+AUTO_MODELS = (ResidualModel("rbf"), ResidualModel("matern12", BUILDING_PRIOR))
 
 
 @dataclass(frozen=True)
@@ -160,9 +146,9 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     for i, (m, h) in enumerate(zip(models, hypers, strict=True)):
         spread = spreads[i] if i < len(spreads) else None
         if weights[i] >= MIX_MIN_WEIGHT:
-            post = posts[i] or _posterior(m, X, y, w, h, prior, box, grid, levels)
+            post = posts[i] or _posterior(m.kind, X, y, w, h, prior, box, grid, levels)
             if spread is None:
-                spread = jackknife_spread(m, X, y, w, h, prior, box, grid, levels)
+                spread = jackknife_spread(m.kind, X, y, w, h, prior, box, grid, levels)
             parts.append((weights[i], inflate(post, spread)))
         kept.append(spread)
     return BayesFit(hypers[int(np.argmax(weights))], mixture(parts), tuple(kept), hypers, weights, scores)
@@ -201,13 +187,13 @@ def _fit_hyper(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, pri
     """``rounds`` alternations of (posterior mode, hyperparameters), then the posterior."""
     for _ in range(rounds):
         if c_hat is None:
-            c_hat = _posterior(m, X, y, w, hyper, prior, box, grid, levels).mode
+            c_hat = _posterior(m.kind, X, y, w, hyper, prior, box, grid, levels).mode
         H, r = _basis(X, y, prior, c_hat)
         hyper = fit_hyperparameters(m.kind, X, r, hyper, rng, 0, max_fit_samples, (H, prior.cov), 1.0 / w,
                                     bounds=BAYES_BOUNDS, starts=BAYES_STARTS, screen=True,
                                     hyper_prior=m.hyper_prior)
         c_hat = None
-    return hyper, _posterior(m, X, y, w, hyper, prior, box, grid, levels)
+    return hyper, _posterior(m.kind, X, y, w, hyper, prior, box, grid, levels)
 
 
 def _basis(X: Array, y: Array, prior: Gaussian2, c: Array) -> tuple[Array, Array]:
@@ -231,7 +217,7 @@ def _blocks(n: int) -> NDArray[np.int_]:
     return np.arange(n) * JACK_BLOCKS // n
 
 
-def jackknife_spread(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
                      box: PriorBox, grid: int, levels: int) -> Array | None:
     """``(g - 1) / g sum_k (m_k - m_bar)(m_k - m_bar)^T`` over the posterior means ``m_k`` without
     block ``k`` (consecutive samples); None below JACK_MIN_SAMPLES."""
@@ -240,7 +226,7 @@ def jackknife_spread(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hype
         return None
     block = _blocks(n)
     g = max(grid // JACK_GRID_DIVISOR, 8)
-    means = np.array([_posterior(m, X[block != k], y[block != k], w[block != k], hyper, prior, box,
+    means = np.array([_posterior(kind, X[block != k], y[block != k], w[block != k], hyper, prior, box,
                                  g, levels).mean for k in range(JACK_BLOCKS)])
     d = means - means.mean(0)
     return (JACK_BLOCKS - 1) / JACK_BLOCKS * (d.T @ d)
@@ -253,11 +239,9 @@ def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
     return replace(post, cov=post.cov + JACK_SCALE * spread, discrepancy=JACK_SCALE * spread)
 
 
-def _posterior(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+def _posterior(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
                box: PriorBox, grid: int, levels: int) -> ApPosterior:
-    K = kernel(m.kind, X, X, hyper.signal_var, hyper.length)
-    if m.discrepancy_std_db > 0.0:
-        K += kernel("rbf", X, X, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
+    K = kernel(kind, X, X, hyper.signal_var, hyper.length)
     K[np.diag_indices(len(y))] += hyper.noise_var / w
     return ap_posterior(X, y, DenseNoise(K), box, prior, grid=grid, levels=levels)
 
@@ -287,7 +271,7 @@ class EstimatorConfig:
         prior = _hyper_prior(gp.hyperprior)
         residuals: tuple[ResidualModel, ...]
         if gp.kernel == "auto":  # a hyperprior given replaces the building prior
-            residuals = (AUTO_MODELS[0], ResidualModel("matern12", prior or BUILDING_PRIOR, DISCREPANCY_STD_DB))
+            residuals = (AUTO_MODELS[0], ResidualModel("matern12", prior or BUILDING_PRIOR))
         else:
             residuals = (ResidualModel(gp.kernel, prior),)
         # auto: the non-Bayesian means (the paper's method) keep the paper's RBF

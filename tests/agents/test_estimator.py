@@ -1,15 +1,11 @@
-"""The Bayesian fit on correlated shadowing and behind walls: the model-discrepancy check, the
-room-scale discrepancy term (or a hyperprior) are what make its ellipse honest; the scenario's
-``agent.gp`` reaches the fit."""
+"""The Bayesian fit on correlated shadowing: the model-discrepancy check (or a hyperprior) is what
+makes its ellipse honest; the scenario's ``agent.gp`` reaches the fit."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from agents import estimator
 from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
 from agents.estimation.kernels import kernel
@@ -24,7 +20,6 @@ from agents.estimator import (
     score_weights,
     smooth_weights,
 )
-from swarm.experiments.offline import run_folder
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
@@ -76,8 +71,6 @@ def test_scenario_gp_section_reaches_the_fit() -> None:
     assert cfg.kernel == "matern12" and cfg.residuals == (ResidualModel("matern12", BUILDING),)
     default = EstimatorConfig.from_scenario(load_scenario(SCENARIOS / "paper_3robots.yaml").agent)
     assert default.kernel == "rbf" and default.residuals == AUTO_MODELS
-    # the room-scale discrepancy is the building model's alone
-    assert [m.discrepancy_std_db for m in AUTO_MODELS] == [0.0, estimator.DISCREPANCY_STD_DB]
     pinned = load_scenario(SCENARIOS / "paper_3robots.yaml", ["agent.gp.kernel=rbf"])
     assert EstimatorConfig.from_scenario(pinned.agent).residuals == (ResidualModel("rbf"),)
 
@@ -96,37 +89,3 @@ def test_model_weights_follow_held_out_scores_and_move_gradually() -> None:
     assert smooth_weights((1.0, 0.0), (0.0, 1.0)) == pytest.approx((0.5, 0.5))
     w = smooth_weights((1.0, 0.0), (1.0 - MIX_MIN_WEIGHT, MIX_MIN_WEIGHT))
     assert w == (1.0, 0.0)
-
-
-def test_the_room_scale_discrepancy_widens_the_ap_posterior_only_where_it_is_given() -> None:
-    """Same readings, same hyperparameters: the discrepancy's field is added to the residual
-    covariance, so the AP posterior is wider; a model without it is unchanged."""
-    rng = np.random.default_rng(5)
-    X = np.cumsum(rng.normal(0.0, 0.1, (SAMPLES, 2)), axis=0)
-    c = np.array([1.5, 0.5])
-    y = D0 + ETA * log_distance(c[None], X)[0] + rng.normal(0.0, MULTIPATH_STD, SAMPLES)
-    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
-    args = (X, y, np.ones(SAMPLES), Hyper(4.0, 1.0, 4.0), BASE_PRIOR, box, 30, 4)
-    plain = estimator._posterior(ResidualModel("matern12", BUILDING), *args)
-    wide = estimator._posterior(ResidualModel("matern12", BUILDING, 3.0), *args)
-    assert np.linalg.det(wide.cov) > 1.2 * np.linalg.det(plain.cov)
-    again = estimator._posterior(ResidualModel("matern12", BUILDING, 0.0), *args)
-    assert np.array_equal(again.cov, plain.cov) and np.array_equal(again.mean, plain.mean)
-
-
-def _multiroom_coverage(tmp_path: Path, name: str) -> tuple[float, float]:
-    sc = load_scenario(SCENARIOS / "multiroom.yaml", ["seed=4", "ticks=300"])
-    summary = run_folder(sc, tmp_path / name)
-    return float(summary["ap_coverage95"]), float(summary["rel_coverage95"])
-
-
-@pytest.mark.timeout(300)
-def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """multiroom seed 4 (300 ticks): behind walls a doorway looks like the AP, and without a
-    discrepancy term the posterior is sure of it (AP / relative coverage 0.58 / 0.75 here); with
-    it, 0.60 / 0.83."""
-    ap, rel = _multiroom_coverage(tmp_path, "default")
-    monkeypatch.setattr(estimator, "DISCREPANCY_STD_DB", 0.0)
-    ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
-    assert rel >= 0.8 > rel_none + 0.04
-    assert ap > ap_none + 0.02
