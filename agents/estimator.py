@@ -65,6 +65,22 @@ JACK_GRID_DIVISOR = 2  # the block means need no fine grid: a quarter of the can
 # errors underestimates them (neighbouring blocks share their bias); 2 is what held the truth at
 # 95 % on the real BLE recordings (docs/RESULTS.md, "Real radio"), it leaves model-true data alone
 JACK_SCALE = 2.0
+# Room-scale model discrepancy (Kennedy & O'Hagan 2001): walls, doorways and furniture bend a
+# building's field over metres in ways neither the log-distance law nor a fitted residual can
+# tell from the AP's position; without a prior on that, the position comes out biased and sure of
+# itself (Brynjarsdottir & O'Hagan 2014; behind walls the doorway is where the AP seems to be).
+# A fixed squared-exponential covariance is added to the residual's when the AP is inferred. It
+# is not fitted: from the same readings it is confounded with the position (modularisation, Liu,
+# Bayarri & Berger 2009). Its length is a room's (2 m and 3 m held multiroom's AP less often: a
+# longer field looks like path loss), its std what held multiroom's walls (docs/RESULTS.md 0).
+DISCREPANCY_LENGTH_M = 1.5
+DISCREPANCY_STD_DB = 5.0
+# ... and only where the maximum-likelihood RBF residual says the world is a building: a field of
+# at least 1 dB correlated over centimetres to metres. The iid fading of the paper's simulator
+# fits millimetres (or a box-long field of a fraction of a dB): there the term would only blur the
+# law's gradient (three_aps last 10 % 0.30 -> 0.48 m) and keep rendezvous robots from meeting.
+ROOM_FIELD_LENGTH_M = (0.05, 5.0)
+ROOM_FIELD_MIN_STD_DB = 1.5
 MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)
 BB_DRAWS, BB_SEED = 256, 0  # the Bayesian bootstrap of the model weights
 WEIGHT_MEMORY = 0.5  # share of the previous refit's model weights kept at each refit
@@ -78,6 +94,7 @@ class ResidualModel:
 
     kind: KernelName
     hyper_prior: HyperPrior | None = None
+    discrepancy_std_db: float = 0.0  # the room-scale discrepancy, added where there is a room-scale field
 
 
 # Indoor shadowing's few dB correlated over about a metre (Gudmundson 1991): the prior a short
@@ -86,7 +103,8 @@ BUILDING_PRIOR = HyperPrior(length=LogNormal(1.0, 0.7), signal_std=LogNormal(2.0
 # ``agent.gp.kernel: auto`` (the default): maximum-likelihood RBF (near-iid shadowing, the paper's
 # simulator) or Matérn 1/2 under the building prior, whichever predicts held-out stretches of
 # the robot's own path better
-AUTO_MODELS = (ResidualModel("rbf"), ResidualModel("matern12", BUILDING_PRIOR))
+AUTO_MODELS = (ResidualModel("rbf", None, DISCREPANCY_STD_DB),
+               ResidualModel("matern12", BUILDING_PRIOR, DISCREPANCY_STD_DB))
 
 
 @dataclass(frozen=True)
@@ -122,9 +140,11 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     (:func:`smooth_weights`); without a hyperparameter refit the previous ``weights`` and the
     ``starts`` are kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed
     with its hyperparameters, else the previous one in ``spreads`` is kept, and added to its
-    posterior.
+    posterior. The models' room-scale discrepancy counts only where :func:`room_scale_field`.
     Pure: safe in a worker thread."""
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
+    if not room_scale_field(models, starts):
+        models = tuple(replace(m, discrepancy_std_db=0.0) for m in models)
     k = len(models)
     posts: list[ApPosterior | None] = [None] * k
     hypers = starts
@@ -146,12 +166,21 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     for i, (m, h) in enumerate(zip(models, hypers, strict=True)):
         spread = spreads[i] if i < len(spreads) else None
         if weights[i] >= MIX_MIN_WEIGHT:
-            post = posts[i] or _posterior(m.kind, X, y, w, h, prior, box, grid, levels)
+            post = posts[i] or _posterior(m, X, y, w, h, prior, box, grid, levels)
             if spread is None:
-                spread = jackknife_spread(m.kind, X, y, w, h, prior, box, grid, levels)
+                spread = jackknife_spread(m, X, y, w, h, prior, box, grid, levels)
             parts.append((weights[i], inflate(post, spread)))
         kept.append(spread)
     return BayesFit(hypers[int(np.argmax(weights))], mixture(parts), tuple(kept), hypers, weights, scores)
+
+
+def room_scale_field(models: tuple[ResidualModel, ...], hypers: tuple[Hyper, ...]) -> bool:
+    """Whether the RBF candidate's latest fit (``hypers``: the previous refit's, the defaults
+    before the first) is a field of ROOM_FIELD_MIN_STD_DB or more over ROOM_FIELD_LENGTH_M: the
+    evidence of a building the room-scale discrepancy waits for. False without an RBF candidate."""
+    lo, hi = ROOM_FIELD_LENGTH_M
+    return any(m.kind == "rbf" and lo < h.length < hi and h.signal_var >= ROOM_FIELD_MIN_STD_DB**2
+               for m, h in zip(models, hypers, strict=True))
 
 
 def score_weights(scores: tuple[Array, ...]) -> tuple[float, ...]:
@@ -187,13 +216,13 @@ def _fit_hyper(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, pri
     """``rounds`` alternations of (posterior mode, hyperparameters), then the posterior."""
     for _ in range(rounds):
         if c_hat is None:
-            c_hat = _posterior(m.kind, X, y, w, hyper, prior, box, grid, levels).mode
+            c_hat = _posterior(m, X, y, w, hyper, prior, box, grid, levels).mode
         H, r = _basis(X, y, prior, c_hat)
         hyper = fit_hyperparameters(m.kind, X, r, hyper, rng, 0, max_fit_samples, (H, prior.cov), 1.0 / w,
                                     bounds=BAYES_BOUNDS, starts=BAYES_STARTS, screen=True,
                                     hyper_prior=m.hyper_prior)
         c_hat = None
-    return hyper, _posterior(m.kind, X, y, w, hyper, prior, box, grid, levels)
+    return hyper, _posterior(m, X, y, w, hyper, prior, box, grid, levels)
 
 
 def _basis(X: Array, y: Array, prior: Gaussian2, c: Array) -> tuple[Array, Array]:
@@ -217,7 +246,7 @@ def _blocks(n: int) -> NDArray[np.int_]:
     return np.arange(n) * JACK_BLOCKS // n
 
 
-def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+def jackknife_spread(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
                      box: PriorBox, grid: int, levels: int) -> Array | None:
     """``(g - 1) / g sum_k (m_k - m_bar)(m_k - m_bar)^T`` over the posterior means ``m_k`` without
     block ``k`` (consecutive samples); None below JACK_MIN_SAMPLES."""
@@ -226,7 +255,7 @@ def jackknife_spread(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hype
         return None
     block = _blocks(n)
     g = max(grid // JACK_GRID_DIVISOR, 8)
-    means = np.array([_posterior(kind, X[block != k], y[block != k], w[block != k], hyper, prior, box,
+    means = np.array([_posterior(m, X[block != k], y[block != k], w[block != k], hyper, prior, box,
                                  g, levels).mean for k in range(JACK_BLOCKS)])
     d = means - means.mean(0)
     return (JACK_BLOCKS - 1) / JACK_BLOCKS * (d.T @ d)
@@ -239,9 +268,11 @@ def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
     return replace(post, cov=post.cov + JACK_SCALE * spread, discrepancy=JACK_SCALE * spread)
 
 
-def _posterior(kind: KernelName, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+def _posterior(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
                box: PriorBox, grid: int, levels: int) -> ApPosterior:
-    K = kernel(kind, X, X, hyper.signal_var, hyper.length)
+    K = kernel(m.kind, X, X, hyper.signal_var, hyper.length)
+    if m.discrepancy_std_db > 0.0:
+        K += kernel("rbf", X, X, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
     K[np.diag_indices(len(y))] += hyper.noise_var / w
     return ap_posterior(X, y, DenseNoise(K), box, prior, grid=grid, levels=levels)
 
@@ -271,7 +302,7 @@ class EstimatorConfig:
         prior = _hyper_prior(gp.hyperprior)
         residuals: tuple[ResidualModel, ...]
         if gp.kernel == "auto":  # a hyperprior given replaces the building prior
-            residuals = (AUTO_MODELS[0], ResidualModel("matern12", prior or BUILDING_PRIOR))
+            residuals = (AUTO_MODELS[0], replace(AUTO_MODELS[1], hyper_prior=prior or BUILDING_PRIOR))
         else:
             residuals = (ResidualModel(gp.kernel, prior),)
         # auto: the non-Bayesian means (the paper's method) keep the paper's RBF

@@ -1,11 +1,15 @@
-"""The Bayesian fit on correlated shadowing: the model-discrepancy check (or a hyperprior) is what
-makes its ellipse honest; the scenario's ``agent.gp`` reaches the fit."""
+"""The Bayesian fit on correlated shadowing and behind walls: the model-discrepancy check, the
+room-scale discrepancy term (or a hyperprior) are what make its ellipse honest; the scenario's
+``agent.gp`` reaches the fit."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from agents import estimator
 from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
 from agents.estimation.kernels import kernel
@@ -17,9 +21,11 @@ from agents.estimator import (
     EstimatorConfig,
     ResidualModel,
     fit_bayes,
+    room_scale_field,
     score_weights,
     smooth_weights,
 )
+from swarm.experiments.offline import run_folder
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
@@ -71,6 +77,8 @@ def test_scenario_gp_section_reaches_the_fit() -> None:
     assert cfg.kernel == "matern12" and cfg.residuals == (ResidualModel("matern12", BUILDING),)
     default = EstimatorConfig.from_scenario(load_scenario(SCENARIOS / "paper_3robots.yaml").agent)
     assert default.kernel == "rbf" and default.residuals == AUTO_MODELS
+    # both candidates carry the room-scale discrepancy; a pinned kernel has none
+    assert [m.discrepancy_std_db for m in AUTO_MODELS] == [estimator.DISCREPANCY_STD_DB] * 2
     pinned = load_scenario(SCENARIOS / "paper_3robots.yaml", ["agent.gp.kernel=rbf"])
     assert EstimatorConfig.from_scenario(pinned.agent).residuals == (ResidualModel("rbf"),)
 
@@ -89,3 +97,50 @@ def test_model_weights_follow_held_out_scores_and_move_gradually() -> None:
     assert smooth_weights((1.0, 0.0), (0.0, 1.0)) == pytest.approx((0.5, 0.5))
     w = smooth_weights((1.0, 0.0), (1.0 - MIX_MIN_WEIGHT, MIX_MIN_WEIGHT))
     assert w == (1.0, 0.0)
+
+
+def test_the_room_scale_discrepancy_widens_the_ap_posterior_only_where_it_is_given() -> None:
+    """Same readings, same hyperparameters: the discrepancy's field is added to the residual
+    covariance, so the AP posterior is wider; a model without it is unchanged."""
+    rng = np.random.default_rng(5)
+    X = np.cumsum(rng.normal(0.0, 0.1, (SAMPLES, 2)), axis=0)
+    c = np.array([1.5, 0.5])
+    y = D0 + ETA * log_distance(c[None], X)[0] + rng.normal(0.0, MULTIPATH_STD, SAMPLES)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    args = (X, y, np.ones(SAMPLES), Hyper(4.0, 1.0, 4.0), BASE_PRIOR, box, 30, 4)
+    plain = estimator._posterior(ResidualModel("matern12", BUILDING), *args)
+    wide = estimator._posterior(ResidualModel("matern12", BUILDING, 3.0), *args)
+    assert np.linalg.det(wide.cov) > 1.2 * np.linalg.det(plain.cov)
+    again = estimator._posterior(ResidualModel("matern12", BUILDING, 0.0), *args)
+    assert np.array_equal(again.cov, plain.cov) and np.array_equal(again.mean, plain.mean)
+
+
+def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_decibel_or_more() -> None:
+    """The iid fading of the paper's simulator fits millimetres, a path loss the basis missed a
+    box-long field: neither is a building's."""
+    rbf, matern = ResidualModel("rbf"), ResidualModel("matern12", BUILDING)
+
+    def field(length: float, std: float) -> bool:
+        return room_scale_field((rbf, matern), (Hyper(std**2, length, 4.0), Hyper(4.0, 1.0, 4.0)))
+
+    assert field(0.3, 2.0) and field(2.0, 1.0)
+    assert not field(0.004, 2.0) and not field(20.0, 2.0) and not field(0.3, 0.5)
+    assert not room_scale_field((matern,), (Hyper(4.0, 0.3, 4.0),))
+
+
+def _multiroom_coverage(tmp_path: Path, name: str) -> tuple[float, float]:
+    sc = load_scenario(SCENARIOS / "multiroom.yaml", ["seed=4", "ticks=300"])
+    summary = run_folder(sc, tmp_path / name)
+    return float(summary["ap_coverage95"]), float(summary["rel_coverage95"])
+
+
+@pytest.mark.timeout(300)
+def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """multiroom seed 4 (300 ticks): behind walls a doorway looks like the AP, and without a
+    discrepancy term the posterior is sure of it (AP / relative coverage 0.58 / 0.75 here); with
+    it, 0.63 / 0.86."""
+    ap, rel = _multiroom_coverage(tmp_path, "default")
+    monkeypatch.setattr(estimator, "ROOM_FIELD_MIN_STD_DB", np.inf)  # never a room-scale field
+    ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
+    assert rel >= 0.85 > rel_none + 0.05
+    assert ap > ap_none + 0.03
