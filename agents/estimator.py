@@ -76,9 +76,10 @@ JACK_SCALE = 2.0
 DISCREPANCY_LENGTH_M = 1.5
 DISCREPANCY_STD_DB = 5.0
 # ... and only where the maximum-likelihood RBF residual says the world is a building: a field of
-# at least 1 dB correlated over centimetres to metres. The iid fading of the paper's simulator
+# 1.5 dB or more correlated over centimetres to metres. The iid fading of the paper's simulator
 # fits millimetres (or a box-long field of a fraction of a dB): there the term would only blur the
-# law's gradient (three_aps last 10 % 0.30 -> 0.48 m) and keep rendezvous robots from meeting.
+# law's gradient (three_aps last 10 % 0.30 -> 0.48 m) and keep rendezvous robots from meeting (a
+# robot standing still in iid fading fits 1.0-1.3 dB over 0.1 m: a 1 dB gate cost one its meeting).
 ROOM_FIELD_LENGTH_M = (0.05, 5.0)
 ROOM_FIELD_MIN_STD_DB = 1.5
 MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)

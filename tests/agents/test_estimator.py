@@ -115,16 +115,17 @@ def test_the_room_scale_discrepancy_widens_the_ap_posterior_only_where_it_is_giv
     assert np.array_equal(again.cov, plain.cov) and np.array_equal(again.mean, plain.mean)
 
 
-def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_decibel_or_more() -> None:
+def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_few_decibels() -> None:
     """The iid fading of the paper's simulator fits millimetres, a path loss the basis missed a
-    box-long field: neither is a building's."""
+    box-long field, a rendezvous robot standing still in iid fading 1.0-1.3 dB over 0.1 m: none
+    is a building's."""
     rbf, matern = ResidualModel("rbf"), ResidualModel("matern12", BUILDING)
 
     def field(length: float, std: float) -> bool:
         return room_scale_field((rbf, matern), (Hyper(std**2, length, 4.0), Hyper(4.0, 1.0, 4.0)))
 
-    assert field(0.3, 2.0) and field(2.0, 1.0)
-    assert not field(0.004, 2.0) and not field(20.0, 2.0) and not field(0.3, 0.5)
+    assert field(0.3, 2.0) and field(2.0, 1.6)
+    assert not field(0.004, 2.0) and not field(20.0, 2.0) and not field(0.1, 1.3)
     assert not room_scale_field((matern,), (Hyper(4.0, 0.3, 4.0),))
 
 
