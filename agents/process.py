@@ -27,7 +27,15 @@ from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
 from swarm.messages import Cmd, Estimate, Gossip, MapSummary, Message, Pose, Sense, encode
-from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
+from swarm.proc import (
+    WORLD_RETURN_S,
+    Liveliness,
+    WorldWatch,
+    install_stop_handlers,
+    process_usage,
+    thread_cpu_s,
+    write_stats,
+)
 from swarm.scenario import Scenario
 from swarm.status import serve
 from swarm.transport import Endpoints, declare_pub, declare_pulled, open_session, query_all
@@ -303,6 +311,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
                               "gossip_dropped": core.gossip_dropped, "estimate_queries": estimates.answered,
                               "suspect_peers": sorted(core.trust.suspects), "trust_failures": core.trust.failed,
                               **refit_cpu(core.estimator.refit_cpu_ms), **process_usage(),
+                              "cpu_threads_s": thread_cpu_s(),
                               "cpu_parts_ms": {k: round(v, 3) for k, v in loop.cpu.ms.items()}}
         if feed is not None:
             stats |= {"ros2_received": feed.received, "ros2_rejected": dict(feed.rejected)}

@@ -30,6 +30,8 @@ from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
 from swarm.certs import NODE_IDS, issue_run, node_files
 from swarm.errors import DiskError, InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
+from swarm.forkserver import ForkServer, ProcHandle, become_subreaper
+from swarm.forkserver import enabled as forkserver_enabled
 from swarm.frames import to_frame
 from swarm.keys import KeySpace
 from swarm.messages import Estimate, M, Truth, decode
@@ -70,10 +72,11 @@ class Child:
     name: str
     argv: list[str]
     log_path: Path
-    proc: subprocess.Popen[bytes] | None = None
+    proc: ProcHandle | None = None
     critical: bool = True
     restarts: int = 0
     restart_args: tuple[str, ...] = ()  # added to the command when it is started again
+    forks: ForkServer | None = None  # started from the agents' fork server when there is one
 
     def restart(self) -> None:
         """Start again after a crash: the same command, a fresh recording part (the dead one's
@@ -91,6 +94,9 @@ class Child:
 
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        if self.forks is not None and (forked := self.forks.spawn(self.argv, self.log_path)) is not None:
+            self.proc = forked
+            return
         log = self.log_path.open("ab")
         # own process group: a terminal's Ctrl-C reaches the launcher only, which stops children
         self.proc = subprocess.Popen(self.argv, stdout=log, stderr=subprocess.STDOUT, env=child_env(),
@@ -244,6 +250,18 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
     return kids
 
 
+def start_forkserver(kids: list[Child], out: Path) -> ForkServer | None:
+    """The agents' fork server (:mod:`swarm.forkserver`) where this machine allows it: each agent
+    then skips the 0.55 s of imports the server did once."""
+    if not forkserver_enabled() or not become_subreaper():
+        return None
+    forks = ForkServer(out / "logs" / "forkserver.log", child_env())
+    for k in kids:
+        if k.name.startswith("agent-"):
+            k.forks = forks
+    return forks
+
+
 def stop_all(kids: list[Child], grace: float = STOP_GRACE_S) -> None:
     for k in kids:
         if k.proc and k.proc.poll() is None:
@@ -385,6 +403,7 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
     if viewer and viewer_url is None:
         viewer_url = open_viewer()  # the logger's recording and the agents' maps, live
     kids = plan(sc, out, scenario_file, entry, recording_id, certs, viewer_url)
+    forks = start_forkserver(kids, out)
     world = next(k for k in kids if k.name == "world")
     logger = next(k for k in kids if k.name == "logger")
     stopping = threading.Event()
@@ -435,6 +454,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                 failure = _wait_logger(logger, stopping, LOGGER_DRAIN_S)
     finally:
         stop_all(kids)
+        if forks is not None:
+            forks.close()
         for s, h in old.items():
             signal.signal(s, h)
     summary = None
@@ -444,6 +465,8 @@ def run(sc: Scenario, out: Path | None = None, viewer: bool = False, quiet: bool
                     {"wall_s": round(time.monotonic() - t_start, 3), "startup_s": round(startup_s, 3),
                      "restarts": sum(k.restarts for k in kids),
                      "restarts_by_process": {k.name: k.restarts for k in kids if k.restarts},
+                     "forkserver": "off" if forks is None else forks.failed or "used",
+                     "forkserver_cpu_s": round(forks.cpu_s, 3) if forks is not None else 0.0,
                      **process_usage()})
         summary = write_summary(out)
     except InputError:  # the logger never got going: nothing to evaluate, and the failure says why

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import resource
 import signal
 import sys
@@ -45,6 +46,27 @@ def process_usage() -> dict[str, float]:
     """This process's CPU seconds (all threads) and peak resident memory (MB), for the stats file."""
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
     return {"cpu_s": time.process_time(), "rss_mb": round(peak_kb / 1024.0, 1)}
+
+
+def thread_cpu_s() -> dict[str, float]:
+    """CPU seconds by thread kind (Linux ``/proc/self/task``): ``main``, ``python`` (the other
+    Python threads, e.g. the refit worker: Python 3.11 leaves them the process's name) and each
+    named native pool (zenoh's runtimes, e.g. ``rx``, ``tx``, ``net``), digits stripped."""
+    tasks = Path("/proc/self/task")
+    if not tasks.is_dir():
+        return {}
+    tick = os.sysconf("SC_CLK_TCK")
+    own = (tasks / str(os.getpid()) / "comm").read_text().strip()
+    out: dict[str, float] = {}
+    for t in tasks.iterdir():
+        try:
+            comm = (t / "comm").read_text().strip()
+            fields = (t / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        kind = "main" if t.name == str(os.getpid()) else "python" if comm == own else comm.rstrip("0123456789-_:")
+        out[kind] = out.get(kind, 0.0) + (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return {k: round(v, 3) for k, v in sorted(out.items())}
 
 
 def write_stats(path: str | None, stats: dict[str, Any]) -> None:

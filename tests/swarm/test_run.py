@@ -97,6 +97,8 @@ def test_run_writes_every_file_and_summary_matches_recompute(short_run: Path) ->
     for key in ("ap_coverage95", "rel_coverage95"):
         assert 0.0 <= summary[key] <= 1.0, key
     assert summary["messages"]["rejected"] == 0
+    # the agents came from the fork server (swarm/forkserver.py), the launcher's subreaper children
+    assert json.loads((short_run / "logs" / "launcher.stats.json").read_text())["forkserver"] == "used"
 
 
 def _mean_error_by_tick(run: Path) -> dict[int, float]:
