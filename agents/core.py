@@ -565,7 +565,7 @@ class AgentCore:
         neighbors = {rid: Neighbor(x=f.position[0], y=f.position[1],
                                    cov=self._distrusted(rid, self._aged(f.cov, tick - gossip[rid].tick)),
                                    age_ticks=max(0, tick - gossip[rid].tick))
-                     for rid in sorted(fixes) if finite_fix(f := fixes[rid])}
+                     for rid in sorted(fixes) if (f := fixes[rid]).finite}
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3
         est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
@@ -744,10 +744,6 @@ def _same_heading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
     last bits with every reading, which would recompute every peer's fix every tick."""
     return len(a) == len(b) == 2 and abs(a[0] - b[0]) <= HEADING_TOL_RAD and (
         abs(a[1] - b[1]) <= HEADING_VAR_TOL_REL * max(a[1], b[1]) + HEADING_VAR_TOL_ABS)
-
-
-def finite_fix(f: RelativeFix) -> bool:
-    return all(math.isfinite(v) for v in (*f.position, *f.cov[0], *f.cov[1]))
 
 
 def _robot_index(rid: str) -> int:

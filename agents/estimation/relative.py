@@ -18,6 +18,8 @@ value (never below 1): consistent estimates keep the product, inconsistent ones 
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,6 +68,11 @@ class RelativeFix:
     position: tuple[float, float]
     cov: tuple[tuple[float, float], tuple[float, float]]
     aps_used: tuple[str, ...]
+
+    @functools.cached_property
+    def finite(self) -> bool:
+        """Every number finite; checked once per fix (an agent reuses a fix for many ticks)."""
+        return all(math.isfinite(v) for v in (*self.position, *self.cov[0], *self.cov[1]))
 
 
 def _cov2(S: Array | float, shape: tuple[int, ...]) -> Array:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.core import AgentCore, finite_fix
+from agents.core import AgentCore
 from agents.estimation.alignment import CellMap, aligned_fix, alignment
 from agents.estimation.relative import CHI2_95_2D, FrameView, RelativeFix, inside95, locate_neighbors, rot
 from swarm.errors import DataFileError
@@ -97,7 +97,7 @@ def _result(ids: dict[str, str], cores: dict[str, AgentCore]) -> ReplayResult:
             rel = {j: _aligned(f, maps[i], maps[j], rot(headings[j] - headings[i])) for j, f in rel.items()}
         relative[i] = {j: {"x": f.position[0], "y": f.position[1],
                            "cov": [f.cov[0][0], f.cov[0][1], f.cov[1][1]]}
-                       for j, f in sorted(rel.items()) if finite_fix(f)}
+                       for j, f in sorted(rel.items()) if f.finite}
     return ReplayResult(robots, relative)
 
 
