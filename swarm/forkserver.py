@@ -21,6 +21,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ctypes
+import gc
 import importlib
 import json
 import os
@@ -214,6 +215,9 @@ def serve(requests: IO[bytes], replies: IO[bytes]) -> int:
         importlib.import_module(name)
     if "zenoh" in sys.modules:
         raise RuntimeError("expected zenoh unimported in the fork server, found it loaded by the preload")
+    # the preloaded objects out of the collector's generations: a child's full collection
+    # neither scans them nor writes to their pages (which would copy them into every agent)
+    gc.freeze()
     for line in requests:
         req = json.loads(line)
         replies.write(json.dumps({"pid": spawn(list(req["argv"]), str(req["log"]))}).encode() + b"\n")
