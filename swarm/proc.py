@@ -52,20 +52,21 @@ def thread_cpu_s() -> dict[str, float]:
     """CPU seconds by thread kind (Linux ``/proc/self/task``): ``main``, ``python`` (the other
     Python threads, e.g. the refit worker: Python 3.11 leaves them the process's name) and each
     named native pool (zenoh's runtimes, e.g. ``rx``, ``tx``, ``net``), digits stripped."""
-    tasks = Path("/proc/self/task")
+    import psutil  # here: read once, at exit, and not every process's start needs it
+
+    tasks = Path("/proc/self/task")  # thread names: psutil gives only the times
     if not tasks.is_dir():
         return {}
-    tick = os.sysconf("SC_CLK_TCK")
-    own = (tasks / str(os.getpid()) / "comm").read_text().strip()
+    pid = os.getpid()
+    own = (tasks / str(pid) / "comm").read_text().strip()
     out: dict[str, float] = {}
-    for t in tasks.iterdir():
+    for t in psutil.Process().threads():
         try:
-            comm = (t / "comm").read_text().strip()
-            fields = (t / "stat").read_text().rsplit(")", 1)[1].split()
+            comm = (tasks / str(t.id) / "comm").read_text().strip()
         except OSError:  # the thread ended meanwhile
             continue
-        kind = "main" if t.name == str(os.getpid()) else "python" if comm == own else comm.rstrip("0123456789-_:")
-        out[kind] = out.get(kind, 0.0) + (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+        kind = "main" if t.id == pid else "python" if comm == own else comm.rstrip("0123456789-_:")
+        out[kind] = out.get(kind, 0.0) + t.user_time + t.system_time
     return {k: round(v, 3) for k, v in sorted(out.items())}
 
 
