@@ -11,8 +11,9 @@ log, carries the command line of ``python -m swarm.cli agent ...`` (``setproctit
 :func:`swarm.cli.main` as that command would.
 
 Zenoh is never imported here (a zenoh runtime does not survive a fork): each agent opens its own
-session after the fork. The server stays single-threaded (checked before every fork: a fork copies
-one thread only). Where anything of this is unavailable the launcher starts agents with
+session after the fork. The server stays single-threaded (OS threads, checked before every fork: a
+fork copies one thread only; the launcher's one-BLAS-thread environment keeps OpenBLAS from
+starting a pool). Where anything of this is unavailable the launcher starts agents with
 ``subprocess`` as before; ``SWARM_FORKSERVER=0`` asks for that.
 """
 
@@ -29,7 +30,6 @@ import select
 import signal
 import subprocess
 import sys
-import threading
 import time
 import traceback
 from pathlib import Path
@@ -189,8 +189,9 @@ def _read_all(fd: int) -> bytes:
 def spawn(argv: list[str], log: str) -> int:
     """Fork twice: the middle process exits at once, so the agent is re-parented to the nearest
     subreaper (the launcher); the agent's pid comes back through a pipe."""
-    if threading.active_count() != 1:
-        raise RuntimeError(f"expected a single-threaded fork server, found {threading.active_count()} threads")
+    # OS threads, not only Python's: a BLAS pool started by an import would be lost in the child
+    if (n := psutil.Process().num_threads()) != 1:
+        raise RuntimeError(f"expected a single-threaded fork server, found {n} threads")
     r, w = os.pipe()
     middle = os.fork()
     if middle == 0:
