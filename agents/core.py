@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 
@@ -78,6 +78,9 @@ HEADING_TOL_RAD = 1e-3
 HEADING_VAR_TOL_REL = 0.05
 HEADING_VAR_TOL_ABS = 1e-8
 MISFIT_ETA_DECIMALS = 4  # a claim's misfit is reused while the judge's path loss exponent agrees to 1e-4
+# real time: the AP-claim check runs at most this often (a new map summary arrives almost every
+# tick at 50 robots, and each judgement walks every peer's claims); lockstep judges every new map
+JUDGE_PER_S = 2.0
 OFFSET_KEY_DECIMALS = 9  # an Eq. 11 offset's posterior is reused while its inputs agree to 1e-9
 # map alignment grids redrawn per second of run time at most (a token bucket of ALIGN_BURST, stalest
 # first): every map summary makes N - 1 grids stale, and a redraw is milliseconds
@@ -102,6 +105,10 @@ class Aligned:
     tick: int
 
 
+# an alignment still to do this tick: (frame rotation angle, R p_j, Eq. 11 offset, the peer's map)
+_AlignTodo = tuple[float, tuple[float, float], tuple[float, float], tuple[int, CellMap]]
+
+
 @dataclass
 class PeerState:
     latest: Gossip | None = None
@@ -116,15 +123,13 @@ class HeadingFilter:
     s: float = 0.0
     c: float = 0.0
     n: int = 0
+    mean: float = 0.0  # atan2(s, c), kept (every peer's fix asks for it every tick)
 
     def add(self, value: float) -> None:
         self.s += math.sin(value)
         self.c += math.cos(value)
         self.n += 1
-
-    @property
-    def mean(self) -> float:
-        return math.atan2(self.s, self.c) if self.n else 0.0
+        self.mean = math.atan2(self.s, self.c)
 
     @property
     def var(self) -> float:
@@ -201,6 +206,22 @@ class AgentCore:
         self._eq11_memo: tuple[tuple[ApFix, ...], tuple[float, ...], dict[str, tuple[Gossip, RelativeFix | None]]] = (
             (), (), {})
         self._align_memo: dict[str, tuple[RelativeFix, Aligned, RelativeFix]] = {}  # per peer: (fix, grid, result)
+        # real time, between ticks: each peer's fix is recomputed only where an input changed (a
+        # peer gossips every k-th tick at large N, and 49 peers walked every tick were most of
+        # finish): Eq. 11's and the alignment's results are kept, with what changed since
+        self.incremental = not self.lockstep
+        self._eq11_out: dict[str, RelativeFix] = {}
+        self._align_out: dict[str, RelativeFix] = {}
+        self._align_own_tick = -1  # the own map the kept alignments were drawn against
+        # the peers waiting for a grid redraw: their todo and queue entries and their result
+        # meanwhile (at 50 robots most peers wait, each redrawn about once a minute)
+        self._align_wait: dict[str, tuple[_AlignTodo, tuple[int, int, str], RelativeFix]] = {}
+        self._maps_new: set[str] = set()  # peers with a new map summary since the last finish
+        self._map_version = 0  # map summaries taken in (the AP-claim check runs when it moves)
+        self._judge_version: tuple[int, int, int] = (-1, -1, -1)
+        self._judge_tick = -(10**9)  # the last tick judged (real time)
+        self._judge_every = max(1, round(1.0 / (JUDGE_PER_S * scenario.dt)))
+        self._peer_order: list[str] = []  # self.peers sorted by robot index
         self._offset_post: dict[str, tuple[Alignment, tuple[float, ...], tuple[np.ndarray, np.ndarray]]] = {}
         self._map_ticks: dict[tuple[int, int], int | None] = {}  # (robot, period start) -> its map's tick
         self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
@@ -415,6 +436,8 @@ class AgentCore:
         maps.append((m.tick, cm))
         maps.sort(key=lambda v: v[0])
         del maps[:-MAP_KEEP]
+        self._maps_new.add(m.robot)
+        self._map_version += 1
 
     def _map_tick_for(self, robot_index: int, tick: int) -> int | None:
         """The tick of the newest map summary robot ``robot_index`` published that tick ``tick``
@@ -437,19 +460,38 @@ class AgentCore:
         want = self._map_tick_for(_robot_index(rid), tick)
         return next(((t, m) for t, m in maps if t == want), None)
 
-    def _align_all(self, fixes: dict[str, RelativeFix], gossip: dict[str, Gossip], tick: int) -> dict[str, RelativeFix]:
+    def _align_all(self, fixes: dict[str, RelativeFix], changed: set[str] | None, gossip: dict[str, Gossip],
+                   tick: int) -> dict[str, RelativeFix]:
         """Each ``fix`` times the maps' evidence about the peer's frame offset (its start in this
         robot's frame): Eq. 11's offset is ``p - R p_j``; the offset's posterior moves the fix. At
         most ALIGN_PER_S grids are redrawn a second (none yet first, then the oldest); a grid
-        drawn from older maps keeps serving while it covers the Eq. 11 mean, else the fix stands."""
+        drawn from older maps keeps serving while it covers the Eq. 11 mean, else the fix stands.
+        ``changed``: the peers whose fix is new since the last call (None: any may be). With
+        ``incremental`` only they and the peers with a new map are looked at; the others keep
+        their result, and those waiting for a redraw their place in the queue (every input of
+        theirs is the same, so a full pass would give the same)."""
         if self.own_map is None:
             return fixes
-        # per peer: (frame rotation angle, R p_j, Eq. 11 offset, its map): plain floats, since this
-        # runs for every peer whose gossip is new (arrays only where a grid is redrawn)
-        todo: dict[str, tuple[float, tuple[float, float], tuple[float, float], tuple[int, CellMap]]] = {}
+        out, wait = self._align_out, self._align_wait
+        if not self.incremental or changed is None or self._align_own_tick != self.own_map_tick:
+            out.clear()
+            wait.clear()
+            looked: Iterable[str] = fixes
+        else:
+            for rid in [r for r in out if r not in fixes]:
+                del out[rid]
+                wait.pop(rid, None)
+            looked = sorted((changed | self._maps_new) & fixes.keys(), key=_robot_index)
+        self._align_own_tick = self.own_map_tick
+        self._maps_new.clear()
+        # plain floats, since this runs for every peer whose gossip is new (arrays only where a
+        # grid is redrawn)
+        todo: dict[str, _AlignTodo] = {}
         stale: list[tuple[int, int, str]] = []
-        out = dict(fixes)
-        for rid, fix in fixes.items():
+        heading = self.heading.mean
+        for rid in looked:
+            wait.pop(rid, None)
+            fix = out[rid] = fixes[rid]
             peer = self._peer_map(rid, tick)
             if peer is None:
                 continue
@@ -459,7 +501,7 @@ class AgentCore:
                 out[rid] = memo[2]  # the same fix on the same grid
                 continue
             g = gossip[rid]
-            phi = g.frame_heading - self.heading.mean
+            phi = g.frame_heading - heading
             co, si = math.cos(phi), math.sin(phi)
             pj = (co * g.pose.x - si * g.pose.y, si * g.pose.x + co * g.pose.y)
             mean = (fix.position[0] - pj[0], fix.position[1] - pj[1])
@@ -467,10 +509,14 @@ class AgentCore:
             if hit is None or (hit.peer_map_tick, hit.own_map_tick) != (peer[0], self.own_map_tick) or (
                     hit.grid is not None and not hit.grid.covers(mean)):
                 stale.append((-1 if hit is None else hit.tick, _robot_index(rid), rid))
-        stale.sort()
         earned = (tick - self._align_tick) * self.sc.dt * self._align_rate
         self._align_tokens = min(ALIGN_BURST, self._align_tokens + earned)
         self._align_tick = tick
+        if int(self._align_tokens) >= 1:  # a redraw is due: the waiting ones queue as they were
+            for rid, (entry, queued, _) in wait.items():
+                todo[rid] = entry
+                stale.append(queued)
+        stale.sort()
         redraw = min(len(stale), int(self._align_tokens))
         self._align_tokens -= redraw
         for _, _, rid in stale[:redraw]:
@@ -478,13 +524,18 @@ class AgentCore:
             grid = alignment(self.own_map, cm, np.array(mean), np.array(fixes[rid].cov), rot(phi))
             self._aligned[rid] = Aligned(peer_tick, self.own_map_tick, grid, tick)
         waiting = {rid for _, _, rid in stale[redraw:]}
-        for rid, (_, pj, mean, _) in todo.items():
+        for rid, entry in todo.items():
+            if rid in waiting and rid in wait:
+                continue  # still waiting, as before: the same result
             hit = self._aligned.get(rid)
-            if hit is not None and hit.grid is not None and hit.grid.covers(mean):
-                post = self._offset_posterior(rid, hit.grid, mean, fixes[rid].cov)
-                out[rid] = aligned_fix(hit.grid, fixes[rid], np.array(pj), post)
-            if hit is not None and rid not in waiting:  # a grid still to redraw is checked again
+            if hit is not None and hit.grid is not None and hit.grid.covers(entry[2]):
+                post = self._offset_posterior(rid, hit.grid, entry[2], fixes[rid].cov)
+                out[rid] = aligned_fix(hit.grid, fixes[rid], np.array(entry[1]), post)
+            if hit is not None and rid not in waiting:
                 self._align_memo[rid] = (fixes[rid], hit, out[rid])
+                wait.pop(rid, None)
+            else:  # a grid still to redraw: in the queue until it is
+                wait[rid] = (entry, (-1 if hit is None else hit.tick, _robot_index(rid), rid), out[rid])
         return out
 
     def _offset_posterior(self, rid: str, grid: Alignment, mean: tuple[float, float],
@@ -556,16 +607,16 @@ class AgentCore:
             return self._result
         me = FrameView({a: ((f.x, f.y), f.cov2) for a, f in self.fixes.items() if f.ready},
                        self.pose[:2], self.heading.mean, self.heading.var)
-        gossip = {rid: g for rid in sorted(self.peers, key=_robot_index)
-                  if (g := self._peer_gossip(tick, self.peers[rid])) is not None}
-        fixes = self._align_all(self._eq11(me, gossip), gossip, tick)
+        if len(self._peer_order) != len(self.peers):
+            self._peer_order = sorted(self.peers, key=_robot_index)
+        gossip = {rid: g for rid in self._peer_order if (g := self._peer_gossip(tick, self.peers[rid])) is not None}
+        fixes, changed = self._eq11(me, gossip)
+        fixes = self._align_all(fixes, changed, gossip, tick)
         self._judge_ap_claims(gossip, tick)
         # Eq. 11 of validated, finite inputs is finite, and a non-finite result is dropped here
         # rather than sent
-        neighbors = {rid: Neighbor(x=f.position[0], y=f.position[1],
-                                   cov=self._distrusted(rid, self._aged(f.cov, tick - gossip[rid].tick)),
-                                   age_ticks=max(0, tick - gossip[rid].tick))
-                     for rid in sorted(fixes) if (f := fixes[rid]).finite}
+        neighbors = {rid: self._neighbor(rid, f, tick - gossip[rid].tick) for rid in sorted(fixes)
+                     if (f := fixes[rid]).finite}
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3
         est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
@@ -575,35 +626,60 @@ class AgentCore:
         self._result = (est, cmd)
         return self._result
 
-    def _eq11(self, me: FrameView, gossip: dict[str, Gossip]) -> dict[str, RelativeFix]:
+    def _eq11(self, me: FrameView, gossip: dict[str, Gossip]) -> tuple[dict[str, RelativeFix], set[str] | None]:
         """Eq. 11 for every peer, computed again only for the peers whose gossip is new (in real
         time at large N a peer gossips every k-th tick) unless this robot's own AP fixes or
-        heading changed: the same inputs give the same fix."""
+        heading changed: the same inputs give the same fix. Returns the fixes (kept between
+        calls: read them only) and the peers whose fix is new (None: every peer's may be)."""
         if not me.ap:
-            self._eq11_memo = ((), (), {})
-            return {}
+            self._eq11_memo, self._eq11_out = ((), (), {}), {}
+            return self._eq11_out, None
         fixes = tuple(self.fixes.values())
         head: tuple[float, ...] = (self.heading.mean, self.heading.var)
         memo_fixes, memo_head, memo = self._eq11_memo
+        out = self._eq11_out
+        changed: set[str] | None
         if not _same_heading(head, memo_head) or len(fixes) != len(memo_fixes) or any(
                 a is not b for a, b in zip(fixes, memo_fixes, strict=True)):
-            memo = {}
+            memo, changed = {}, None
+            out.clear()
         else:
             head = memo_head  # the heading the memo's fixes were computed with
-        new = {rid: g for rid, g in gossip.items() if rid not in memo or memo[rid][0] is not g}
-        views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
-                                (g.pose.x, g.pose.y), g.frame_heading) for rid, g in new.items()}
-        got = locate_neighbors(me, views)
-        memo = {rid: memo[rid] for rid in gossip if rid in memo and rid not in new}
-        memo |= {rid: (g, got.get(rid)) for rid, g in new.items()}
+            changed = set()
+        new = {rid: g for rid, g in gossip.items() if (m := memo.get(rid)) is None or m[0] is not g}
+        if new:
+            views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
+                                    (g.pose.x, g.pose.y), g.frame_heading) for rid, g in new.items()}
+            got = locate_neighbors(me, views)
+            for rid, g in new.items():
+                f = memo[rid] = (g, got.get(rid))
+                if f[1] is None:
+                    out.pop(rid, None)
+                else:
+                    out[rid] = f[1]
+            if changed is not None:
+                changed |= new.keys()
+        if len(memo) > len(gossip):  # a peer without gossip for this tick (lockstep, after a restart)
+            memo = {rid: m for rid, m in memo.items() if rid in gossip}
+            for rid in [r for r in out if r not in gossip]:
+                del out[rid]
+            changed = None
         self._eq11_memo = (fixes, head, memo)
-        return {rid: f for rid, (_, f) in memo.items() if f is not None}
+        return out, changed
 
     def _judge_ap_claims(self, gossip: dict[str, Gossip], tick: int) -> None:
         """Each robot's AP claims against its own map summary, once per new map (robust fusion): a
         peer whose claims its own readings do not support, as every robot's do, for most of the
         APs judged, fails the check (real radio breaks the law near one AP or another for
         everybody; a liar's claims fail at every AP it shifts)."""
+        if not self.lockstep and tick - self._judge_tick < self._judge_every:
+            return  # judged a moment ago: what is new waits for the next turn
+        if self.incremental:  # the key below moves only with a new map summary or peer
+            version = (self._map_version, len(gossip), self.own_map_tick)
+            if version == self._judge_version:
+                return
+            self._judge_version = version
+        self._judge_tick = tick
         maps = {rid: pm for rid in gossip if (pm := self._peer_map(rid, tick)) is not None}
         key = tuple(sorted((rid, t) for rid, (t, _) in maps.items()))
         if not maps or key == self._judged or self.own_map is None:
@@ -643,6 +719,11 @@ class AgentCore:
             k = cm.aps.index(ap)
             hit = self._misfits[(rid, ap)] = (key, cm, map_misfit(cm.P, cm.M[:, k], cm.N[:, k], at, eta))
         return hit[2]
+
+    def _neighbor(self, rid: str, f: RelativeFix, age: int) -> Neighbor:
+        """A peer's relative position as sent: aged, and widened when the peer is distrusted."""
+        return Neighbor(x=f.position[0], y=f.position[1], cov=self._distrusted(rid, self._aged(f.cov, age)),
+                        age_ticks=max(0, age))
 
     def _distrusted(self, rid: str, cov: Sym2) -> Sym2:
         """A peer named for an AP claim its own map contradicts: its Eq. 11 estimate says so (it may

@@ -40,16 +40,24 @@ def inside95(dx: float, dy: float, xx: float, xy: float, yy: float) -> bool:
     return bool((yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D)
 
 
+def _mat2(a: Array, b: Array, c: Array, d: Array) -> Array:
+    """``[[a, b], [c, d]]`` stacked over the entries' shape (one allocation: a peer's Eq. 11 is
+    a few 2x2 products, where nested ``np.stack`` calls cost more than the maths)."""
+    out = np.empty((*np.shape(a), 2, 2))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = a, b, c, d
+    return out
+
+
 def rot(phi: float | Array) -> Array:
     """R(phi), shape ``phi.shape + (2, 2)``."""
     c, s = np.cos(phi), np.sin(phi)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    return _mat2(c, -s, s, c)
 
 
 def drot(phi: float | Array) -> Array:
     """dR/dphi, shape ``phi.shape + (2, 2)``."""
     c, s = np.cos(phi), np.sin(phi)
-    return np.stack([np.stack([-s, -c], -1), np.stack([c, -s], -1)], -2)
+    return _mat2(-s, -c, c, -s)
 
 Cov2 = Array | tuple[tuple[float, float], tuple[float, float]]  # a 2x2 covariance, array or nested tuple
 

@@ -7,9 +7,10 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from msgspec.structs import replace
 
 from agents.core import AgentCore
-from swarm.messages import ApEstimate, Gossip, Pose, Sense, encode
+from swarm.messages import ApEstimate, Gossip, MapSummary, Pose, Sense, encode
 from swarm.scenario import Scenario, load_scenario
 from tests.conftest import SCENARIOS
 
@@ -188,3 +189,61 @@ def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None
     assert [t for t in range(10) if big.gossip_due(t)] == [2, 7]  # staggered by robot index
     lock = AgentCore("r3", _scenario("robots.count=50", "dt=0.1"), clock=fake_clock())
     assert lock.gossip_every == 1  # lockstep: every tick, the paper's semantics
+
+
+
+def test_realtime_finish_looks_only_at_what_changed_and_equals_a_full_pass() -> None:
+    """Real time at large N a peer gossips every k-th tick, and Eq. 11, the map alignment and
+    the AP-claim check are redone only for the peers whose inputs changed (``incremental``). The
+    estimates must be those of a full pass over every peer every tick: r0 twice, both ways, with
+    11 peers whose paths cross its own (their maps overlap r0's), gossiping every 2nd tick."""
+    sets = ["clock=realtime", "robots.count=12", "dt=0.1", "agent.alignment.period_s=1.0"]
+    sc = _scenario(*sets)
+    quiet = _scenario(*sets, "agent.warmup_samples=100000")  # the peers only map: no fits
+    cores = {inc: AgentCore("r0", sc, clock=fake_clock()) for inc in (False, True)}
+    for inc, c in cores.items():
+        c.incremental = inc
+        c.estimator.refit_budget_ms = math.inf  # refits spaced by samples, not by CPU time
+    peers = {f"r{k}": AgentCore(f"r{k}", quiet, clock=fake_clock()) for k in range(1, 12)}
+    assert cores[True].gossip_every == 2  # 11 peers at 10 Hz against 100 gossips a second
+    rng = np.random.default_rng(4)
+    seq = dict.fromkeys(peers, 0)
+    late: list[MapSummary] = []  # maps arrive a tick after they are made (a peer's map and gossip
+    # are due at the same ticks: on time, a new map would always come with a new fix)
+    out: dict[bool, list[tuple[object, object]]] = {False: [], True: []}
+    for tick in range(160):
+        s0 = _sense(tick, rng)
+        for c in cores.values():
+            c.on_sense(s0)
+            c.map_message(tick)  # its own map, as published: what the peers' maps align with
+        for k, (rid, p) in enumerate(peers.items(), start=1):
+            # the peer's own spiral, phase-shifted: its RSSI from the same law (a shared frame)
+            s = replace(_sense(tick + 7 * k, rng, rid), tick=tick)
+            p.on_sense(s)
+            if (m := p.map_message(tick)) is not None:
+                late.append(m)
+            if p.gossip_due(tick):
+                seq[rid] += 1
+                g = replace(_gossip(rid, seq[rid], tick, ap=(0.8 + 0.01 * k, 0.3)), pose=s.odom)
+            for c in cores.values():
+                if p.gossip_due(tick):
+                    c.on_gossip(g)
+        for m in [m for m in late if m.tick < tick]:
+            late.remove(m)
+            for c in cores.values():
+                c.on_map(m)
+        for inc, c in cores.items():
+            est, _ = c.finish(tick)
+            out[inc].append((est.ap, est.neighbors))
+    # equal to the last bits but for the frame heading's: a kept result holds the heading its
+    # Eq. 11 fix was computed with (within HEADING_TOL_RAD), as the Eq. 11 memo always has
+    assert [ap for ap, _ in out[True]] == [ap for ap, _ in out[False]]
+    for (_, a), (_, b) in zip(out[True], out[False], strict=True):
+        assert a.keys() == b.keys()
+        for rid in a:
+            assert a[rid].age_ticks == b[rid].age_ticks
+            assert (a[rid].x, a[rid].y, *a[rid].cov[0], *a[rid].cov[1]) == pytest.approx(
+                (b[rid].x, b[rid].y, *b[rid].cov[0], *b[rid].cov[1]), rel=1e-12, abs=1e-12)
+    inc = cores[True]
+    assert any(a.grid is not None for a in inc._aligned.values()), "no map overlap: alignment untested"
+    assert len(out[True][-1][1]) == len(peers)
