@@ -33,13 +33,13 @@ from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
-from swarm.messages import End, Estimate, Sense, Truth
+from swarm.messages import End, Estimate, Sense, Truth, largest_bytes
 from swarm.proc import WORLD_RETURN_S, Liveliness, WorldWatch, install_stop_handlers, process_usage, write_stats
 from swarm.recording import SwarmView, log_static_world, open_recording
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
 from swarm.status import serve
-from swarm.transport import Endpoints, declare_pulled, open_session, query_all
+from swarm.transport import FIFO_CAPACITY, Endpoints, declare_pulled, open_session, query_all
 
 if TYPE_CHECKING:
     import zenoh
@@ -47,6 +47,12 @@ if TYPE_CHECKING:
 log = logging.getLogger("logger")
 LOGGER_NICE = 10
 PULL_BATCH = 2000  # messages taken per turn
+# what may wait for the logger, per channel, counted in the channel's longest message of the run
+# (messages.largest_bytes): each channel's zenoh FIFO holds that many bytes' worth. Full, it
+# holds the senders back (blocking congestion control: they wait, nothing is dropped); the turns
+# that found a full batch waiting are counted (``backlogged_turns``)
+BACKLOG_BYTES_PER_CHANNEL = 64 * 1024 * 1024
+MIN_FIFO = 256  # samples: even a channel of huge messages keeps a few ticks' worth
 PULL_IDLE_S = 0.01  # nothing queued: look again after this
 VIS_ROBOTS_PER_TICK = 5
 GAP_LAG_TICKS = 100  # a gap in the truth: fetch from this many ticks before it (agents' estimates lag)
@@ -177,6 +183,18 @@ def heal_gap(recorder: Recorder, fetch: Callable[[int], dict[str, int]], recover
             "healed" if gap in recorder.truth_ticks else "not in the histories", recovered)
 
 
+def backlog_capacity(sc: Scenario) -> dict[str, tuple[int, int]]:
+    """Per channel the logger pulls: (FIFO capacity in samples, its longest message in bytes),
+    the capacity holding BACKLOG_BYTES_PER_CHANNEL of those."""
+    robots = sorted(sc.robots.ids, key=len)
+    aps = [ap.id for ap in sc.access_points]
+    out = {}
+    for channel in ("truth", "sense", "end", "estimate"):
+        size = largest_bytes(channel, robots, aps)
+        out[channel] = (max(MIN_FIFO, min(FIFO_CAPACITY, BACKLOG_BYTES_PER_CHANNEL // size)), size)
+    return out
+
+
 def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     threadpool_limits(limits=1)  # one BLAS thread, whoever started this process
     stop = install_stop_handlers()
@@ -194,6 +212,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     world = WorldWatch(opts.world_timeout_s)
     recovered: dict[str, int] = {}
     last_msg = time.monotonic()
+    backlogged = 0
     try:
         with open_session(ep) as session:
             # everything waits in zenoh's FIFOs and is pulled in batches: no thread woken per
@@ -201,8 +220,9 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
             pulled = {"truth": keys.truth, "sense": f"{keys.ns}/world/*/sense", "end": keys.end,
                       "estimate": keys.all_estimates}
             subs = []
+            capacity = backlog_capacity(sc)
             for channel, key in pulled.items():
-                subs.append(declare_pulled(session, key))
+                subs.append(declare_pulled(session, key, capacity=capacity[channel][0]))
                 inbox.pull(channel, subs[-1])
             alive = Liveliness(session, keys)
             token = session.liveliness().declare_token(keys.alive("logger", "l0"))
@@ -218,6 +238,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                     if role == "world":
                         world.on_alive(up)
                 got = inbox.take_ready(PULL_BATCH)
+                backlogged += len(got) == PULL_BATCH
                 for channel, msg in got:
                     handlers[channel](msg)
                 if recorder.gap_from is not None:
@@ -251,6 +272,8 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
         write_stats(opts.stats_file, {"received": inbox.received, "rejected": inbox.rejected_total,
                                       "sent": 0, "last_tick": recorder.last_tick,
                                       "complete": recorder.end is not None, "recovered": recovered,
+                                      "backlogged_turns": backlogged,
+                                      "backlog_bound_bytes": {c: n * b for c, (n, b) in backlog_capacity(sc).items()},
                                       **process_usage()})
     log.info("logger done (last tick %d)", recorder.last_tick)
     return 0

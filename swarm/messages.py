@@ -211,6 +211,38 @@ def encode(msg: Message) -> bytes:
     return _ENCODER.encode(msg)
 
 
+# numbers at their longest in JSON (24 and 23 characters): a message built of them is as long
+# as any valid message of its shape
+_LONG = -1.2345678901234567e-100
+_LONG_POS = 1.2345678901234567e-100
+_LONG_INT = 2**53 - 1
+
+
+def largest_bytes(kind: str, robots: list[str], aps: list[str]) -> int:
+    """The encoded size of the longest valid ``kind`` message (``sense``, ``truth``,
+    ``estimate``, ``end``) of a run with these robot and AP ids: what a bound in bytes on
+    queued messages is counted in."""
+    pose = Pose(x=_LONG, y=_LONG, theta=_LONG)
+    me, others = robots[0], robots[1:]  # robots[0]: the shortest id, so the others are the most
+    msg: Message
+    if kind == "sense":
+        msg = Sense(v=1, robot=max(robots, key=len), tick=_LONG_INT, t=_LONG_POS, odom=pose, compass=_LONG,
+                    rssi=dict.fromkeys(aps, _LONG))
+    elif kind == "truth":
+        msg = Truth(v=1, tick=_LONG_INT, t=_LONG_POS, robots=dict.fromkeys(robots, pose),
+                    access_points=dict.fromkeys(aps, Point(x=_LONG, y=_LONG)))
+    elif kind == "estimate":
+        ap = ApEstimate(x=_LONG, y=_LONG, var=_LONG_POS, cov=(_LONG_POS, _LONG / 10, _LONG_POS))
+        nb = Neighbor(x=_LONG, y=_LONG, cov=((_LONG_POS, _LONG), (_LONG, _LONG_POS)), age_ticks=_LONG_INT)
+        msg = Estimate(v=1, robot=me, tick=_LONG_INT, ap=dict.fromkeys(aps, ap), neighbors=dict.fromkeys(others, nb),
+                       timing=Timing(hgp_ms=_LONG_POS, cycle_ms=_LONG_POS), samples=_LONG_INT)
+    elif kind == "end":
+        msg = End(v=1, ticks_completed=_LONG_INT)
+    else:
+        raise MessageError(f"largest_bytes: expected sense, truth, estimate or end, got {kind!r}")
+    return len(encode(msg))
+
+
 def to_builtins(msg: Message) -> dict[str, Any]:
     """The message as JSON-ready builtins (dicts, lists, numbers), e.g. for a journal line."""
     out: dict[str, Any] = msgspec.to_builtins(msg)

@@ -18,6 +18,7 @@ import zenoh
 
 from swarm.certs import NodeFiles
 from swarm.errors import InputError
+from swarm.messages import MAX_PAYLOAD_BYTES
 from swarm.scenario import Network
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,18 @@ def endpoints_from(
     )
 
 
+# zenoh's buffers per link, bounded in bytes (README "Memory"): out, at most 18 batches of 64 KiB
+# queued over the priorities (zenoh 1.x's defaults, pinned here); in, one message of at most
+# 2 MiB reassembled (1 GiB by default; 8x the largest payload a receiver accepts)
+LINK_BATCH_BYTES = 65535
+LINK_BUFFERS: dict[str, object] = {
+    "transport/link/tx/batch_size": LINK_BATCH_BYTES,
+    "transport/link/tx/queue/size": {"control": 1, "real_time": 1, "interactive_high": 1, "interactive_low": 1,
+                                     "data_high": 2, "data": 4, "data_low": 4, "background": 4},
+    "transport/link/rx/max_message_size": 8 * MAX_PAYLOAD_BYTES,
+}
+
+
 def make_config(ep: Endpoints) -> zenoh.Config:
     """Build the zenoh configuration of one process."""
     if ep.config_file:
@@ -76,6 +89,8 @@ def make_config(ep: Endpoints) -> zenoh.Config:
         # pools (1 GB resident each) for no gain at our message sizes, and robots on their own
         # hosts never share memory. A user's config file decides for itself.
         conf.insert_json5("transport/shared_memory/enabled", "false")
+        for key, value in LINK_BUFFERS.items():
+            conf.insert_json5(key, json.dumps(value))
     if ep.mode not in {"peer", "client", "router"}:
         raise InputError(f"mode: expected peer, client or router, got {ep.mode!r}")
     conf.insert_json5("mode", json.dumps(ep.mode))

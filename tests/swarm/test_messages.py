@@ -21,6 +21,7 @@ from swarm.messages import (
     Truth,
     decode,
     encode,
+    largest_bytes,
 )
 
 P = Pose(x=0.5, y=-0.25, theta=1.5)
@@ -97,3 +98,34 @@ def test_covariance_must_be_psd() -> None:
         decode(json.dumps({"x": 0, "y": 0, "var": 1.0, "cov": [1.0, 2.0, 1.0]}), ApEstimate)
     with pytest.raises(MessageError, match="positive"):
         decode(json.dumps({"d0": -20.0, "eta": 3.0, "info": [0.0, 0.0, 1.0]}), ChannelSummary)
+
+
+def test_largest_bytes_bounds_every_valid_message_of_its_shape() -> None:
+    """The size a byte bound on queued messages counts in: no valid message of the run's robot
+    and AP ids is longer (numbers of every length, from 1 to 17 significant digits)."""
+    import numpy as np
+
+    robots, aps = [f"r{i}" for i in range(12)], ["ap0", "access_point_7"]
+    rng = np.random.default_rng(3)
+
+    def num() -> float:
+        return float(rng.choice([-1.0, 1.0]) * rng.random() * 10.0 ** int(rng.integers(-300, 300)))
+
+    def pos() -> float:
+        return abs(num())
+
+    for _ in range(200):
+        pose = Pose(x=num(), y=num(), theta=num())
+        ap = ApEstimate(x=num(), y=num(), var=pos(), cov=(1.0, rng.random() * 0.5, 1.0))
+        nb = Neighbor(x=num(), y=num(), cov=((pos(), num()), (num(), pos())), age_ticks=int(rng.integers(0, 2**53)))
+        msgs = {"sense": Sense(v=1, robot="r11", tick=int(rng.integers(0, 2**53)), t=pos(), odom=pose,
+                               compass=num(), rssi={a: num() for a in aps}),
+                "truth": Truth(v=1, tick=7, t=pos(), robots=dict.fromkeys(robots, pose),
+                               access_points={a: Point(x=num(), y=num()) for a in aps}),
+                "estimate": Estimate(v=1, robot="r0", tick=9, ap=dict.fromkeys(aps, ap),
+                                     neighbors=dict.fromkeys(robots[1:], nb),
+                                     timing=Timing(hgp_ms=pos(), cycle_ms=pos()), samples=int(rng.integers(0, 2**53)))}
+        for kind, m in msgs.items():
+            assert len(encode(m)) <= largest_bytes(kind, robots, aps), kind
+    with pytest.raises(MessageError, match="gossip"):
+        largest_bytes("gossip", robots, aps)

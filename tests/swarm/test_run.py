@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from swarm.logger import BACKLOG_BYTES_PER_CHANNEL
 from tests.conftest import SCENARIOS
 
 pytestmark = pytest.mark.integration
@@ -99,6 +100,11 @@ def test_run_writes_every_file_and_summary_matches_recompute(short_run: Path) ->
     assert summary["messages"]["rejected"] == 0
     # the agents came from the fork server (swarm/forkserver.py), the launcher's subreaper children
     assert json.loads((short_run / "logs" / "launcher.stats.json").read_text())["forkserver"] == "used"
+    # the logger's backlog, bounded by bytes per channel (README "The logger loses nothing")
+    logger = json.loads((short_run / "logs" / "logger.stats.json").read_text())
+    assert set(logger["backlog_bound_bytes"]) == {"truth", "sense", "end", "estimate"}
+    assert all(0 < b <= BACKLOG_BYTES_PER_CHANNEL for b in logger["backlog_bound_bytes"].values())
+    assert logger["backlogged_turns"] >= 0
 
 
 def _mean_error_by_tick(run: Path) -> dict[int, float]:
