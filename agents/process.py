@@ -110,14 +110,18 @@ class AgentLoop:
         self.cpu_at_first_sense: float | None = None  # start-up (imports, session) excluded
         self.main_cpu_at_first_sense = 0.0
         self.cpu = CpuParts()
+        self.put_wall_s = 0.0
         self.stats = {"sent": 0, "gossip_bytes": 0, "gossip_count": 0, "map_bytes": 0, "map_count": 0,
                       "deadline_misses": 0, "ticks": 0}
 
     def put(self, name: str, msg: Gossip | Estimate | Cmd | MapSummary) -> int:
         self.cpu.mark(None)
         payload = encode(msg)
+        t_put = time.perf_counter()
         # gossip carries this session's id: receivers notice two sessions speaking for one robot
         self.pubs[name].put(payload, attachment=self.source if name == "gossip" else None)
+        # wall time inside put: a receiver's full queue holds the sender here (blocking congestion control)
+        self.put_wall_s += time.perf_counter() - t_put
         if name == "estimate" and self.estimates is not None:
             self.estimates.add(self.core.robot, msg.tick, payload)
         self.cpu.mark("publish")
@@ -304,6 +308,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         run_cpu = time.process_time() - (loop.cpu_at_first_sense or time.process_time())
         main_cpu = time.thread_time() - loop.main_cpu_at_first_sense if loop.cpu_at_first_sense else 0.0
         stats = loop.stats | {"cpu_run_s": round(run_cpu, 4), "cpu_run_main_s": round(main_cpu, 4),
+                              "put_wall_s": round(loop.put_wall_s, 4),
                               "received": inbox.received, "second_sources": sum(inbox.second_sources.values()),
                               "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,

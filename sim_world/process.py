@@ -93,7 +93,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
     inbox = Inbox(keys)
     book = CommandBook(p)
     lockstep = sc.clock == "lockstep"
-    stats: dict[str, Any] = {"sent": 0, "deadline_misses": 0, "overruns": 0, "resends": 0,
+    stats: dict[str, Any] = {"sent": 0, "deadline_misses": 0, "overruns": 0, "put_wall_s": 0.0, "resends": 0,
              "senses_dropped": 0, "ticks_completed": state.tick, "resumed_at_tick": resumed_at}
     with open_session(ep) as session:
         sense_pubs = {rid: declare_pub(session, keys.sense(rid)) for rid in p.robot_ids}
@@ -141,13 +141,18 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             book.reset(tick, keep_latest=not lockstep)
             truth_pl = encode(world.truth(state))
             truths.add(TRUTH, tick, truth_pl)
-            truth_pub.put(truth_pl)
             senses = world.senses(state)
             stats["senses_dropped"] += world.dropped(state.tick, len(senses))
             payloads = {m.robot: encode(m) for m in senses}
             for rid, pl in payloads.items():
                 history.add(rid, tick, pl)
+            # the wall time inside put: zenoh's blocking congestion control holds the clock here
+            # while a receiver's queue is full (the bound of a full FIFO, counted)
+            t_put = time.perf_counter()
+            truth_pub.put(truth_pl)
+            for rid, pl in payloads.items():
                 sense_pubs[rid].put(pl)
+            stats["put_wall_s"] += time.perf_counter() - t_put
             stats["sent"] += 1 + len(payloads)
             if lockstep:
                 deadline = time.monotonic() + opts.deadline_s
@@ -190,6 +195,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                 state = world.step(state, book.cmds)
             stats["ticks_completed"] = tick + 1
         stats["wall_s"] = round(time.monotonic() - t_run, 3)  # tick 0 to the last tick
+        stats["put_wall_s"] = round(stats["put_wall_s"], 3)
         end_pub.put(encode(End(v=1, ticks_completed=stats["ticks_completed"])))
         stats["sent"] += 1
         if opts.wait_logger:
