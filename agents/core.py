@@ -54,7 +54,6 @@ from swarm.messages import (
     Neighbor,
     Pose,
     Sense,
-    Sym2,
     Timing,
     sym2,
 )
@@ -138,11 +137,6 @@ class HeadingFilter:
             return 0.0
         r = min(math.hypot(self.s, self.c) / self.n, 1.0)
         return max(-2.0 * math.log(max(r, 1e-12)), 0.0) / self.n
-
-
-def _widened(cov: Sym2, extra: float) -> Sym2:
-    """``cov`` plus ``extra`` (m^2) on each axis."""
-    return ((cov[0][0] + extra, cov[0][1]), (cov[1][0], cov[1][1] + extra))
 
 
 class AgentCore:
@@ -613,10 +607,7 @@ class AgentCore:
         fixes, changed = self._eq11(me, gossip)
         fixes = self._align_all(fixes, changed, gossip, tick)
         self._judge_ap_claims(gossip, tick)
-        # Eq. 11 of validated, finite inputs is finite, and a non-finite result is dropped here
-        # rather than sent
-        neighbors = {rid: self._neighbor(rid, f, tick - gossip[rid].tick) for rid in sorted(fixes)
-                     if (f := fixes[rid]).finite}
+        neighbors = self._neighbors(fixes, gossip, tick)
         linear, angular = self._behave(neighbors)
         cycle_ms = (self.clock() - self._t_sense) * 1e3
         est = Estimate(v=1, robot=self.robot, tick=tick, ap=self._ap_dict(), neighbors=neighbors,
@@ -720,24 +711,28 @@ class AgentCore:
             hit = self._misfits[(rid, ap)] = (key, cm, map_misfit(cm.P, cm.M[:, k], cm.N[:, k], at, eta))
         return hit[2]
 
-    def _neighbor(self, rid: str, f: RelativeFix, age: int) -> Neighbor:
-        """A peer's relative position as sent: aged, and widened when the peer is distrusted."""
-        return Neighbor(x=f.position[0], y=f.position[1], cov=self._distrusted(rid, self._aged(f.cov, age)),
-                        age_ticks=max(0, age))
-
-    def _distrusted(self, rid: str, cov: Sym2) -> Sym2:
-        """A peer named for an AP claim its own map contradicts: its Eq. 11 estimate says so (it may
-        be anywhere in the arena)."""
-        return _widened(cov, self.suspect_var) if self.trust.named(rid, "ap_claim") else cov
-
-    def _aged(self, cov: Sym2, age: int) -> Sym2:
-        """A neighbour's covariance widened for the ticks since its pose was sent: it may have
-        moved up to ``age * max_speed * dt`` in any direction (variance of a uniform disc of that
-        radius, r^2 / 4, per axis)."""
-        if age <= 0:
-            return cov
-        r = age * self.sc.robots.max_speed * self.sc.dt
-        return _widened(cov, r * r / 4.0)
+    def _neighbors(self, fixes: dict[str, RelativeFix], gossip: dict[str, Gossip], tick: int) -> dict[str, Neighbor]:
+        """Every peer's relative position as sent, in one loop (49 of them every tick at 50
+        robots): its covariance widened for the ticks since its pose was sent (it may have moved
+        up to ``age * max_speed * dt`` in any direction: a uniform disc of that radius, r^2 / 4 per
+        axis), then, for a peer named for an AP claim its own map contradicts, by the arena (it
+        may be anywhere). Eq. 11 of validated, finite inputs is finite; a non-finite fix is
+        dropped here rather than sent."""
+        speed, dt, suspects = self.sc.robots.max_speed, self.sc.dt, self.trust.suspects
+        out = {}
+        for rid in sorted(fixes):
+            f = fixes[rid]
+            if not f.finite:
+                continue
+            age = tick - gossip[rid].tick
+            (xx, xy), (yx, yy) = f.cov
+            if age > 0:
+                r = age * speed * dt
+                xx, yy = xx + r * r / 4.0, yy + r * r / 4.0
+            if rid in suspects and self.trust.named(rid, "ap_claim"):
+                xx, yy = xx + self.suspect_var, yy + self.suspect_var
+            out[rid] = Neighbor(x=f.position[0], y=f.position[1], cov=((xx, xy), (yx, yy)), age_ticks=max(0, age))
+        return out
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:
         behavior = self.sc.agent.behavior
