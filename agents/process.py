@@ -10,6 +10,7 @@ learns from every queued sample but estimates only the newest tick (counted in `
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -71,6 +72,7 @@ class AgentOptions:
     odom_topic: str | None = None  # --sense ros2: default /<robot>/odom
     rssi_prefix: str | None = None  # --sense ros2: default /<robot>/rssi
     heading_topic: str | None = None  # --sense ros2: the compass (default: the odometry's yaw)
+    sched_batch: bool = False  # run as a batch task (SCHED_BATCH): swarm run, many agents beside the clock
 
 
 class CpuParts:
@@ -227,6 +229,8 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     # one BLAS thread for the whole process (refit worker included), whoever started it: N agents
     # share the cores, and threaded BLAS in each oversubscribes them
     threadpool_limits(limits=1)
+    if opts.sched_batch:
+        batch_scheduling()
     # the refit worker hands the GIL back often, so a cycle never waits a whole default 5 ms slice
     sys.setswitchinterval(GIL_SWITCH_S)
     stop = install_stop_handlers()
@@ -308,7 +312,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
         run_cpu = time.process_time() - (loop.cpu_at_first_sense or time.process_time())
         main_cpu = time.thread_time() - loop.main_cpu_at_first_sense if loop.cpu_at_first_sense else 0.0
         stats = loop.stats | {"cpu_run_s": round(run_cpu, 4), "cpu_run_main_s": round(main_cpu, 4),
-                              "put_wall_s": round(loop.put_wall_s, 4),
+                              "put_wall_s": round(loop.put_wall_s, 4), "sched": scheduling(),
                               "received": inbox.received, "second_sources": sum(inbox.second_sources.values()),
                               "rejected": inbox.rejected_total, "ignored": core.ignored, "skipped_ticks": core.skipped,
                               "refits": core.estimator.refits, "samples": core.estimator.samples,
@@ -338,6 +342,22 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     if viz is not None:
         viz.close()
     return exit_code
+
+
+def batch_scheduling() -> None:
+    """This process (and the threads it starts from now on) as a Linux batch task: it never
+    preempts a task on waking, so the world, whose clock 50 agents waking together on each tick
+    used to hold back, runs first (overruns 1.0-2.0 % -> 0.3-1.0 % at 50 robots, RESULTS 15). No
+    privilege is needed; elsewhere it does nothing."""
+    if hasattr(os, "SCHED_BATCH"):
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+
+
+def scheduling() -> str:
+    """This thread's scheduling policy, for the stats file (``batch`` with ``--sched-batch``)."""
+    if not hasattr(os, "sched_getscheduler"):
+        return "unknown"
+    return "batch" if os.sched_getscheduler(0) == os.SCHED_BATCH else "other"
 
 
 def ros2_feed(session: zenoh.Session, sc: Scenario, robot: str, opts: AgentOptions) -> SenseFeed:

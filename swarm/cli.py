@@ -81,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "swarm run shares the machine)")
     a.add_argument("--checkpoint", metavar="FILE",
                    help="journal samples to FILE as they come; if FILE exists, resume from it (a restart)")
+    a.add_argument("--sched-batch", action="store_true",
+                   help="Linux: run as a batch task (SCHED_BATCH), which a waking world or router preempts; "
+                   "swarm run sets it: many agents share the machine with the clock")
     a.add_argument("--sense", choices=["world", "ros2"], default="world",
                    help="where the robot's odometry and RSSI come from (ros2: ROS 2 topics via rmw_zenoh)")
     a.add_argument("--odom-topic", metavar="T", help="--sense ros2: nav_msgs/msg/Odometry topic (default /<ID>/odom)")
@@ -259,6 +262,7 @@ def dispatch(args: argparse.Namespace) -> int:
                                                            stats_file=args.stats, rrd=args.rrd,
                                                            recording_id=args.recording_id,
                                                            refit_budget_ms=args.refit_budget,
+                                                           sched_batch=args.sched_batch,
                                                            checkpoint=args.checkpoint, viewer_url=args.viewer_url,
                                                            sense=args.sense, odom_topic=args.odom_topic,
                                                            rssi_prefix=args.rssi_topic_prefix,

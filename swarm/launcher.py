@@ -237,7 +237,7 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
         rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id, *live] if maps else []
         kids.append(Child(f"agent-{rid}", _cli("agent", *common, "--robot", rid, *peer_net,
                                               "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd,
-                                              "--refit-budget", f"{refit_budget_ms(sc):.4g}",
+                                              "--refit-budget", f"{refit_budget_ms(sc):.4g}", "--sched-batch",
                                               "--checkpoint", str(out / "checkpoints" / f"{rid}.jsonl")),
                           logs / f"agent-{rid}.log"))
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,

@@ -100,6 +100,9 @@ def test_run_writes_every_file_and_summary_matches_recompute(short_run: Path) ->
     assert summary["messages"]["rejected"] == 0
     # the agents came from the fork server (swarm/forkserver.py), the launcher's subreaper children
     assert json.loads((short_run / "logs" / "launcher.stats.json").read_text())["forkserver"] == "used"
+    # swarm run's agents are batch tasks (README "What an agent does when it falls behind")
+    for rid in ("r0", "r1", "r2"):
+        assert json.loads((short_run / "logs" / f"agent-{rid}.stats.json").read_text())["sched"] == "batch"
     # the logger's backlog, bounded by bytes per channel (README "The logger loses nothing")
     logger = json.loads((short_run / "logs" / "logger.stats.json").read_text())
     assert set(logger["backlog_bound_bytes"]) == {"truth", "sense", "end", "estimate"}
