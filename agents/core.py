@@ -122,7 +122,7 @@ class HeadingFilter:
     s: float = 0.0
     c: float = 0.0
     n: int = 0
-    mean: float = 0.0  # atan2(s, c), kept (every peer's fix asks for it every tick)
+    mean: float = field(default=0.0, init=False)  # atan2(s, c), kept: every peer's fix asks for it every tick
 
     def add(self, value: float) -> None:
         self.s += math.sin(value)
@@ -197,8 +197,8 @@ class AgentCore:
         self._aligned: dict[str, Aligned] = {}
         self._align_tokens, self._align_tick = ALIGN_BURST, 0  # the redraw budget (ALIGN_PER_S)
         self._align_rate = ALIGN_PER_S * min(1.0, ALIGN_FULL_PEERS / max(1, scenario.robots.count - 1))
-        self._eq11_memo: tuple[tuple[ApFix, ...], tuple[float, ...], dict[str, tuple[Gossip, RelativeFix | None]]] = (
-            (), (), {})
+        # (own fixes, heading, the gossip each peer's kept fix in _eq11_out was computed from)
+        self._eq11_memo: tuple[tuple[ApFix, ...], tuple[float, ...], dict[str, Gossip]] = ((), (), {})
         self._align_memo: dict[str, tuple[RelativeFix, Aligned, RelativeFix]] = {}  # per peer: (fix, grid, result)
         # real time, between ticks: each peer's fix is recomputed only where an input changed (a
         # peer gossips every k-th tick at large N, and 49 peers walked every tick were most of
@@ -637,17 +637,17 @@ class AgentCore:
         else:
             head = memo_head  # the heading the memo's fixes were computed with
             changed = set()
-        new = {rid: g for rid, g in gossip.items() if (m := memo.get(rid)) is None or m[0] is not g}
+        new = {rid: g for rid, g in gossip.items() if memo.get(rid) is not g}
         if new:
             views = {rid: FrameView({a: ((e.x, e.y), e.cov_matrix()) for a, e in g.ap.items()},
                                     (g.pose.x, g.pose.y), g.frame_heading) for rid, g in new.items()}
             got = locate_neighbors(me, views)
-            for rid, g in new.items():
-                f = memo[rid] = (g, got.get(rid))
-                if f[1] is None:
+            memo.update(new)
+            for rid in new:
+                if (fix := got.get(rid)) is None:  # no AP in common
                     out.pop(rid, None)
                 else:
-                    out[rid] = f[1]
+                    out[rid] = fix
             if changed is not None:
                 changed |= new.keys()
         if len(memo) > len(gossip):  # a peer without gossip for this tick (lockstep, after a restart)

@@ -347,7 +347,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
 def batch_scheduling() -> None:
     """This process (and the threads it starts from now on) as a Linux batch task: it never
     preempts a task on waking, so the world, whose clock 50 agents waking together on each tick
-    used to hold back, runs first (overruns 1.0-2.0 % -> 0.3-1.0 % at 50 robots, RESULTS 15). No
+    used to hold back, runs first (50 robots: mean overruns 1.3 % -> 0.7 %, RESULTS 15). No
     privilege is needed; elsewhere it does nothing."""
     if hasattr(os, "SCHED_BATCH"):
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))

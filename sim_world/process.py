@@ -147,7 +147,7 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             for rid, pl in payloads.items():
                 history.add(rid, tick, pl)
             # the wall time inside put: zenoh's blocking congestion control holds the clock here
-            # while a receiver's queue is full (the bound of a full FIFO, counted)
+            # while a receiver's queue is full (and a busy machine, while the world waits for a core)
             t_put = time.perf_counter()
             truth_pub.put(truth_pl)
             for rid, pl in payloads.items():

@@ -186,11 +186,10 @@ def heal_gap(recorder: Recorder, fetch: Callable[[int], dict[str, int]], recover
 def backlog_capacity(sc: Scenario) -> dict[str, tuple[int, int]]:
     """Per channel the logger pulls: (FIFO capacity in samples, its longest message in bytes),
     the capacity holding BACKLOG_BYTES_PER_CHANNEL of those."""
-    robots = sorted(sc.robots.ids, key=len)
     aps = [ap.id for ap in sc.access_points]
     out = {}
     for channel in ("truth", "sense", "end", "estimate"):
-        size = largest_bytes(channel, robots, aps)
+        size = largest_bytes(channel, list(sc.robots.ids), aps)
         out[channel] = (max(MIN_FIFO, min(FIFO_CAPACITY, BACKLOG_BYTES_PER_CHANNEL // size)), size)
     return out
 
@@ -213,6 +212,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
     recovered: dict[str, int] = {}
     last_msg = time.monotonic()
     backlogged = 0
+    capacity = backlog_capacity(sc)
     try:
         with open_session(ep) as session:
             # everything waits in zenoh's FIFOs and is pulled in batches: no thread woken per
@@ -220,7 +220,6 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
             pulled = {"truth": keys.truth, "sense": f"{keys.ns}/world/*/sense", "end": keys.end,
                       "estimate": keys.all_estimates}
             subs = []
-            capacity = backlog_capacity(sc)
             for channel, key in pulled.items():
                 subs.append(declare_pulled(session, key, capacity=capacity[channel][0]))
                 inbox.pull(channel, subs[-1])
@@ -273,7 +272,7 @@ def main(sc: Scenario, out: Path, ep: Endpoints, opts: LoggerOptions) -> int:
                                       "sent": 0, "last_tick": recorder.last_tick,
                                       "complete": recorder.end is not None, "recovered": recovered,
                                       "backlogged_turns": backlogged,
-                                      "backlog_bound_bytes": {c: n * b for c, (n, b) in backlog_capacity(sc).items()},
+                                      "backlog_bound_bytes": {c: n * b for c, (n, b) in capacity.items()},
                                       **process_usage()})
     log.info("logger done (last tick %d)", recorder.last_tick)
     return 0

@@ -223,7 +223,8 @@ def largest_bytes(kind: str, robots: list[str], aps: list[str]) -> int:
     ``estimate``, ``end``) of a run with these robot and AP ids: what a bound in bytes on
     queued messages is counted in."""
     pose = Pose(x=_LONG, y=_LONG, theta=_LONG)
-    me, others = robots[0], robots[1:]  # robots[0]: the shortest id, so the others are the most
+    me = min(robots, key=len)  # the estimate's sender: the others' ids are then the longest
+    others = [r for r in robots if r != me]
     msg: Message
     if kind == "sense":
         msg = Sense(v=1, robot=max(robots, key=len), tick=_LONG_INT, t=_LONG_POS, odom=pose, compass=_LONG,

@@ -60,7 +60,7 @@ def endpoints_from(
     )
 
 
-# zenoh's buffers per link, bounded in bytes (README "Memory"): out, at most 18 batches of 64 KiB
+# zenoh's buffers per link, bounded in bytes (README "The logger loses nothing"): out, at most 18 batches of 64 KiB
 # queued over the priorities (zenoh 1.x's defaults, pinned here); in, one message of at most
 # 2 MiB reassembled (1 GiB by default; 8x the largest payload a receiver accepts)
 LINK_BATCH_BYTES = 65535
