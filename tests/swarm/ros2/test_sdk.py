@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+import types
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,12 @@ from tests.procs import start, stop_all
 from tests.swarm.ros2.conftest import NS2, PAPER, SETS, TICKS, client, read_rows, wait_alive
 
 sdk = pytest.importorskip("zenoh_ros2_sdk")
+# zenoh-ros2-sdk 0.1.8 maps reliable QoS to blocking congestion control through ``zenoh.qos``, which
+# zenoh-python 1.x does not have: its publishers fall back to zenoh's DROP default and lose odometry
+# when the test feeds a run faster than a loaded machine forwards it (CI, 2026-12-21). Give it the
+# namespace it looks for, so its own mapping (as rmw_zenoh's: reliable -> BLOCK) applies.
+if getattr(zenoh, "qos", None) is None:
+    zenoh.qos = types.SimpleNamespace(CongestionControl=zenoh.CongestionControl)  # type: ignore[attr-defined]
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 TYPES = (wire.ODOMETRY, wire.POSE_COV, wire.FLOAT32)
 SEPARATOR = "=" * 80
@@ -56,10 +63,11 @@ class Heard:
         return cb
 
 
-def _wait(cond: Any, what: str, timeout: float = 60.0) -> None:
+def _wait(cond: Any, what: str, timeout: float = 60.0, seen: Any = None) -> None:
     t0 = time.monotonic()
     while not cond():
-        assert time.monotonic() - t0 < timeout, f"expected {what} within {timeout} s"
+        assert time.monotonic() - t0 < timeout, f"expected {what} within {timeout} s" + (
+            f" (have {seen()})" if seen else "")
         time.sleep(0.05)
 
 
@@ -114,6 +122,7 @@ def test_the_sdk_feeds_the_agents_and_hears_their_estimates(router: str, tmp_pat
             pub(r, f"/{r}/heading", wire.FLOAT32)
             pub(r, f"/{r}/odom", wire.ODOMETRY)
         for p in pubs.values():  # each SDK publisher's zenoh publisher sees its agent's subscription
+            assert p.pub.congestion_control == zenoh.CongestionControl.BLOCK  # reliable: nothing dropped
             _wait(lambda p=p: p.pub.matching_status.matching, "an agent subscribed to every SDK topic")
         for tick in sorted(by_tick):
             for r, rows in sorted(by_tick[tick].items()):
@@ -139,7 +148,8 @@ def test_the_sdk_feeds_the_agents_and_hears_their_estimates(router: str, tmp_pat
         for r, p in zip(robots, procs, strict=True):
             assert p.wait(timeout=400) == 0, (tmp_path / f"agent-{r}.log").read_text()[-2000:]
         n_ap = sum(row["robot"] == "r0" for row in read_rows(ref / "ap_estimates.csv"))
-        _wait(lambda: len(heard.msgs[topics[0]]) >= n_ap, "every AP estimate at the SDK's subscriber")
+        _wait(lambda: len(heard.msgs[topics[0]]) >= n_ap, f"all {n_ap} AP estimates at the SDK's subscriber",
+              seen=lambda: len(heard.msgs[topics[0]]))
     finally:
         stop_all(procs)
         for p in pubs.values():
