@@ -28,15 +28,19 @@ from agents.behaviors import (
 )
 from agents.checkpoint import Checkpoint, Journal
 from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix, alignment, cell_map
-from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2
+from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2, arena_prior
 from agents.estimation.channel import fused_prior
 from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
 from agents.estimation.trust import (
     CLAIM_MAX_VAR,
+    CLAIM_MIN_JUDGED,
     MIN_JUDGED,
+    claim_chi2,
+    claim_outliers,
     level_contradicts,
     map_level,
     map_misfit,
+    map_posterior,
     misfit_outliers,
 )
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
@@ -222,6 +226,7 @@ class AgentCore:
         self.trust = TrustBook(robot)
         self._judged: tuple[tuple[str, int], ...] = ()  # the peers' map ticks last judged
         self._misfits: dict[tuple[str, str], tuple[tuple[float, ...], CellMap, float | None]] = {}
+        self._map_posts: dict[tuple[str, str], tuple[CellMap, float, Gaussian2 | None]] = {}
         self.byzantine = (scenario.faults.byzantine if scenario.faults.byzantine is not None
                           and scenario.faults.byzantine.robot == robot else None)  # this agent lies (a test)
         ax, ay = scenario.arena.x, scenario.arena.y
@@ -370,12 +375,18 @@ class AgentCore:
         return fused_prior(list(peers.values())) if peers else BASE_PRIOR
 
     def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:
-        """The d0 peer ``rid``'s own map implies at its own claim for ``ap`` (None: no map or claim)."""
+        """The d0 peer ``rid``'s own map implies at its own claim for ``ap`` (None: no map or claim),
+        or where its own map puts the AP once its claims are named as contradicting its map."""
         pm = self._peer_map(rid, self.tick)
         if pm is None or ap not in pm[1].aps or ap not in g.ap:
             return None
         cm, k = pm[1], pm[1].aps.index(ap)
-        return map_level(cm.P, cm.M[:, k], cm.N[:, k], np.array([g.ap[ap].x, g.ap[ap].y]), eta)
+        at = np.array([g.ap[ap].x, g.ap[ap].y])
+        # a peer named for AP claims its own map contradicts: the level where its map puts the AP
+        # (a shifted claim alone must not cost the swarm its channel evidence)
+        if self.trust.named(rid, "ap_claim") and (post := self._map_post(rid, ap, cm, g.frame_heading)) is not None:
+            at = post.mean
+        return map_level(cm.P, cm.M[:, k], cm.N[:, k], at, eta)
 
     # ---------------------------------------------------------------- map summaries
     def _map_tick_of_period(self, robot_index: int, period_start: int) -> int | None:
@@ -659,10 +670,12 @@ class AgentCore:
         return out, changed
 
     def _judge_ap_claims(self, gossip: dict[str, Gossip], tick: int) -> None:
-        """Each robot's AP claims against its own map summary, once per new map (robust fusion): a
-        peer whose claims its own readings do not support, as every robot's do, for most of the
-        APs judged, fails the check (real radio breaks the law near one AP or another for
-        everybody; a liar's claims fail at every AP it shifts)."""
+        """Each robot's AP claims against its own map summary, once per new map (robust fusion):
+        by the misfit of its cells about the law from the claim (confident claims only) and by the
+        claim's chi-square against the posterior its map implies (every claim), each against the
+        median robot's. A peer failing either at most of the APs judged fails the check (real
+        radio breaks the law near one AP or another for everybody; a liar's claims fail at every
+        AP it shifts)."""
         if not self.lockstep and tick - self._judge_tick < self._judge_every:
             return  # judged a moment ago: what is new waits for the next turn
         if self.incremental:  # the key below moves only with a new map summary or peer
@@ -689,16 +702,42 @@ class AgentCore:
                        if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
             misfits = {rid: v for rid, (cm, at) in claims.items()
                        if ap in cm.aps and (v := self._misfit(rid, ap, cm, at, eta)) is not None}
-            if len(misfits) < MIN_JUDGED:
-                continue
-            judged.update(misfits.keys())  # one count per AP judged (a mapping would add its values)
-            med = float(np.median(list(misfits.values())))
-            for rid, v in misfit_outliers(misfits).items():
-                failed.setdefault(rid, []).append(f"{ap} {v:.1f} dB (median robot {med:.1f})")
+            # every claim, confident or not, against the posterior its own map implies
+            heads = {rid: gossip[rid].frame_heading for rid in maps} | {self.robot: self.heading.mean}
+            every = {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
+                     if (e := gossip[rid].ap.get(ap)) is not None} | {self.robot: (self.own_map, np.array([f.x, f.y]))}
+            chi2 = {rid: v for rid, (cm, at) in every.items()
+                    if ap in cm.aps and (v := self._claim_chi2(rid, ap, cm, at, heads[rid])) is not None}
+            verdicts = [(vals, out, unit) for vals, out, unit, least in
+                        ((misfits, misfit_outliers(misfits), "dB", MIN_JUDGED),
+                         (chi2, claim_outliers(chi2), "chi-square", CLAIM_MIN_JUDGED)) if len(vals) >= least]
+            judged.update(set().union(*(vals.keys() for vals, _, _ in verdicts)))  # one count per AP judged
+            here: dict[str, list[str]] = {}
+            for vals, out, unit in verdicts:
+                med = float(np.median(list(vals.values())))
+                for rid, v in out.items():
+                    here.setdefault(rid, []).append(f"{v:.1f} {unit} (median robot {med:.1f})")
+            for rid, why in here.items():
+                failed.setdefault(rid, []).append(f"{ap} {', '.join(why)}")
         for rid, why in failed.items():
             if rid != self.robot and len(why) > judged[rid] / 2:
                 self.trust.fail(rid, "ap_claim", f"AP estimates off its own map at {len(why)} of "
                                 f"{judged[rid]} APs: {'; '.join(why[:3])}")
+
+    def _map_post(self, rid: str, ap: str, cm: CellMap, heading: float) -> Gaussian2 | None:
+        """:func:`map_posterior` of robot ``rid``'s map for ``ap`` in its frame (``heading``: its
+        frame's), remembered per (robot, AP) while the map and the heading are the same."""
+        hit = self._map_posts.get((rid, ap))
+        if hit is None or hit[0] is not cm or hit[1] != heading:
+            k = cm.aps.index(ap)
+            box = arena_prior(np.array(self.estimator.cfg.box_half), heading, np.vstack([np.zeros((1, 2)), cm.P]))
+            hit = self._map_posts[(rid, ap)] = (cm, heading, map_posterior(cm.P, cm.M[:, k], cm.N[:, k], box))
+        return hit[2]
+
+    def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, heading: float) -> float | None:
+        """:func:`claim_chi2` of a claim against the posterior of its own map."""
+        post = self._map_post(rid, ap, cm, heading)
+        return None if post is None else claim_chi2(post, at)
 
     def _misfit(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, eta: float) -> float | None:
         """:func:`map_misfit`, remembered per (robot, AP) while the map, the claim and ``eta`` are

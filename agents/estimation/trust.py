@@ -12,13 +12,20 @@ Pure and vectorized. Two checks, each built so that honest robots pass them by a
   its own readings put it stands out against the median robot (:func:`misfit_outliers`), real
   buildings' misfits included, since every robot suffers them alike; the agent names a peer only
   when most of the APs judged say so (real radio breaks the law near one AP or another).
+* **AP claim against its own map's posterior** (:func:`map_posterior`, :func:`claim_chi2`,
+  :func:`claim_outliers`): the AP position a peer's map summary implies by itself, as a posterior
+  (the law with (d0, eta) integrated out, each cell's spread over the steep near field counted), and
+  the claim's chi-square against it, judged against the median robot's. It has power where the
+  misfit has none: a liar unsure of its AP (0.5-0.75 m std) hides a 3 m shift inside its misfit,
+  not inside its own map's posterior.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from agents.estimation.ap_posterior import Array
+from agents.estimation.alignment import CELL_M
+from agents.estimation.ap_posterior import BASE_PRIOR, Array, Gaussian2, PriorBox
 
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
@@ -73,8 +80,88 @@ def level_contradicts(level: float, d0: float, d0_var: float) -> bool:
 
 def misfit_outliers(misfits: dict[str, float]) -> dict[str, float]:
     """The robots whose misfit stands out against the median robot's (at least 3 judged)."""
-    if len(misfits) < MIN_JUDGED:
+    return _outliers(misfits, MISFIT_RATIO, MISFIT_MARGIN_DB)
+
+
+def _outliers(values: dict[str, float], ratio: float, margin: float) -> dict[str, float]:
+    """The values above both ``ratio`` times and ``margin`` more than their median (at least
+    :data:`MIN_JUDGED` of them: a median needs a majority)."""
+    if len(values) < MIN_JUDGED:
         return {}
-    med = float(np.median(list(misfits.values())))
-    limit = max(MISFIT_RATIO * med, med + MISFIT_MARGIN_DB)
-    return {r: v for r, v in misfits.items() if v > limit}
+    med = float(np.median(list(values.values())))
+    limit = max(ratio * med, med + margin)
+    return {r: v for r, v in values.items() if v > limit}
+
+
+
+# ----------------------------------------------------------------------------- claim vs own map
+# The AP posterior a peer's map summary implies by itself. A cell mean is read at the cell's mean
+# position, but its readings were spread over the cell, and near the AP the law is steep: the
+# spread adds (d mean / d position)^2 x spread to a cell's variance, which grows as 1 / d^2 next to
+# the candidate AP (the near field the misfit check leaves out). Without it a map of a few cells
+# near its AP claims metres of certainty it does not have (an honest robot of byzantine seed 10 sat
+# 2.9 m and 18 chi-square from its own map's posterior).
+CLAIM_READ_DB2 = 8.0  # dB^2: one reading about its cell's field (the simulated 2 dB + 2 dB)
+CLAIM_DISC_DB2 = 1.0  # dB^2: each cell's own departure from the law
+CLAIM_POS_M2 = CELL_M**2 / 12.0  # m^2 per axis: readings uniform over a cell
+CLAIM_GRID = 48  # candidate AP positions per axis over the prior box
+CLAIM_RATIO = 2.0  # a claim's chi-square above twice the median robot's ...
+CLAIM_MARGIN = 4.0  # ... and more than this above it is an outlier
+# a map's cells do not err independently (walls and furniture shape the field over metres): its
+# log likelihood is tempered to at most this many cells' worth (ble-tracks: an honest robot sat
+# 155 chi-square from its own map's untempered posterior, against 0.6-2.4 for the median robot)
+CLAIM_CELLS = 8.0
+# with 3 robots the median robot is one robot: on the HGP-RL lab recordings one honest robot's
+# claim stood out against the other two all run long; a majority of others is needed to judge
+CLAIM_MIN_JUDGED = 4
+LN10 = float(np.log(10.0))
+
+
+def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | None:
+    """Mean and covariance of the AP position that a map summary's cell means ``m`` (at cell
+    positions ``P``, ``n`` readings each) imply under the log-distance law, (d0, eta) integrated out
+    under the base prior (GPML Eq. 2.43: for a fixed AP the weights are linear), on a grid over
+    ``box``; None below :data:`MIN_MAP_READINGS` readings."""
+    ok = np.isfinite(m) & (n > 0)
+    if n[ok].sum() < MIN_MAP_READINGS or ok.sum() < 2:
+        return None
+    X, y, k = P[ok], m[ok], n[ok]
+    center, half = box.bounds()
+    xs = np.linspace(center[0] - half[0], center[0] + half[0], CLAIM_GRID)
+    ys = np.linspace(center[1] - half[1], center[1] + half[1], CLAIM_GRID)
+    C = np.column_stack([a.ravel() for a in np.meshgrid(xs, ys)])
+    d = np.maximum(np.linalg.norm(C[:, None, :] - X[None], axis=2), MIN_DISTANCE_M)  # (G, K)
+    g = -10.0 * np.log10(d)
+    # |grad| = 10 eta / (ln 10 d), along the line to the AP: one axis of the spread counts
+    slope2 = (10.0 * float(BASE_PRIOR.mean[1]) / LN10) ** 2 * CLAIM_POS_M2 / d**2
+    W = 1.0 / (CLAIM_READ_DB2 / k + CLAIM_DISC_DB2 + slope2)
+    Binv = np.linalg.inv(BASE_PRIOR.cov)
+    b = BASE_PRIOR.mean
+    A = np.empty((len(C), 2, 2))
+    A[:, 0, 0] = Binv[0, 0] + W.sum(1)
+    A[:, 0, 1] = A[:, 1, 0] = Binv[0, 1] + (W * g).sum(1)
+    A[:, 1, 1] = Binv[1, 1] + (W * g * g).sum(1)
+    r = Binv @ b + np.column_stack([W @ y, (W * g) @ y])
+    beta = np.linalg.solve(A, r[..., None])[..., 0]
+    # log N(y; H b, W^-1 + H B H^T) up to a constant (Woodbury and the determinant lemma)
+    logp = -0.5 * (W @ (y * y) - (r * beta).sum(1) - np.log(W).sum(1) + np.linalg.slogdet(A)[1])
+    logp = logp / max(1.0, len(y) / CLAIM_CELLS) + box.log_density(C)
+    w = np.exp(logp - logp.max())
+    w /= w.sum()
+    mean = w @ C
+    e = C - mean
+    cov = (w[:, None] * e).T @ e + np.diag([(xs[1] - xs[0]) ** 2, (ys[1] - ys[0]) ** 2]) / 12.0
+    return Gaussian2(mean, 0.5 * (cov + cov.T))
+
+
+def claim_chi2(post: Gaussian2, claim: Array) -> float:
+    """The squared Mahalanobis distance of a claimed AP position from ``post``."""
+    d = claim - post.mean
+    return float(d @ np.linalg.solve(post.cov, d))
+
+
+def claim_outliers(chi2: dict[str, float]) -> dict[str, float]:
+    """The robots whose claim sits much farther from their own map's posterior than the median
+    robot's does (at least :data:`CLAIM_MIN_JUDGED` judged): relative, as the misfit check, since
+    real radio puts every honest claim some way from what the law reads off a map."""
+    return _outliers(chi2, CLAIM_RATIO, CLAIM_MARGIN) if len(chi2) >= CLAIM_MIN_JUDGED else {}

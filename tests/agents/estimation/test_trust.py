@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.estimation.alignment import CellMap, cell_map
+from agents.estimation.ap_posterior import Q95, arena_prior
 from agents.estimation.trust import (
+    claim_chi2,
+    claim_outliers,
     level_contradicts,
     map_level,
     map_misfit,
+    map_posterior,
     misfit_outliers,
 )
 
@@ -49,3 +54,42 @@ def test_a_d0_20_db_off_its_own_map_contradicts_it_and_honest_ones_never_do() ->
         assert not level_contradicts(level, honest_d0, 1.0)
         assert level_contradicts(level, honest_d0 + 20.0, 1.0)
     assert map_level(*_map(ap, rng, n=4), ap, 3.0) is None  # too few readings: not judged
+
+
+def _walk_map(ap: np.ndarray | None, rng: np.random.Generator, steps: int = 250) -> tuple[np.ndarray, CellMap]:
+    """A short random walk's cell map (0.5 m cells: a handful) of readings from the law with
+    2 + 2 dB of noise, and the AP (``None``: somewhere within 0.3 m or so of the path)."""
+    X = np.cumsum(rng.normal(0, 0.03, (steps, 2)), axis=0)
+    if ap is None:
+        ap = X[rng.integers(steps)] + rng.normal(0, 0.3, 2)
+    d = np.maximum(np.linalg.norm(X - ap, axis=1), 0.1)
+    y = -20.0 - 30.0 * np.log10(d) + rng.normal(0, 2.0 * np.sqrt(2.0), steps)
+    return ap, cell_map({"ap0": (X, y, np.ones(steps))})
+
+
+def test_the_posterior_of_a_few_cells_near_the_ap_holds_the_ap() -> None:
+    # near the AP the law is steep across a cell: read as a reading at its cell's mean position,
+    # a cell mean claims more certainty than it has (this test: 93 % inside the 95 % ellipse)
+    rng = np.random.default_rng(5)
+    inside = []
+    for _ in range(200):
+        ap, cm = _walk_map(None, rng)
+        box = arena_prior(np.array([4.0, 3.0]), 0.0, np.vstack([np.zeros((1, 2)), cm.P]))
+        post = map_posterior(cm.P, cm.M[:, 0], cm.N[:, 0], box)
+        assert post is not None
+        inside.append(claim_chi2(post, ap) <= Q95)
+    assert np.mean(inside) >= 0.95
+
+
+def test_a_claim_3_m_from_its_own_maps_posterior_stands_out() -> None:
+    rng = np.random.default_rng(2)
+    ap = np.array([0.3, -0.2])
+    chi2 = {}
+    for k in range(5):
+        _, cm = _walk_map(ap, rng, steps=400)
+        box = arena_prior(np.array([4.0, 3.0]), 0.0, np.vstack([np.zeros((1, 2)), cm.P]))
+        post = map_posterior(cm.P, cm.M[:, 0], cm.N[:, 0], box)
+        assert post is not None
+        chi2[f"r{k}"] = claim_chi2(post, ap + (np.array([3.0, 0.0]) if k == 4 else post.mean - ap))
+    assert list(claim_outliers(chi2)) == ["r4"]
+    assert map_posterior(cm.P[:1], cm.M[:1, 0], np.array([3.0]), box) is None  # too few readings
