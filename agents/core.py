@@ -84,6 +84,11 @@ MISFIT_ETA_DECIMALS = 4  # a claim's misfit is reused while the judge's path los
 # real time: the AP-claim check runs at most this often (a new map summary arrives almost every
 # tick at 50 robots, and each judgement walks every peer's claims); lockstep judges every new map
 JUDGE_PER_S = 2.0
+# real time: wall seconds per second of run time for the posteriors of peers' maps (one of a
+# 145-cell map, 50 robots' budget, takes about 10 ms): at scale a peer's map is judged that way
+# every few minutes (0.05 ms of the 2.5 ms an agent-tick may cost), in lockstep every time
+MAP_POST_S_PER_S = 0.0005
+MAP_POST_BURST_S = 0.05  # the budget saved up at most
 OFFSET_KEY_DECIMALS = 9  # an Eq. 11 offset's posterior is reused while its inputs agree to 1e-9
 # map alignment grids redrawn per second of run time at most (a token bucket of ALIGN_BURST, stalest
 # first): every map summary makes N - 1 grids stale, and a redraw is milliseconds
@@ -227,6 +232,7 @@ class AgentCore:
         self._judged: tuple[tuple[str, int], ...] = ()  # the peers' map ticks last judged
         self._misfits: dict[tuple[str, str], tuple[tuple[float, ...], CellMap, float | None]] = {}
         self._map_posts: dict[tuple[str, str], tuple[CellMap, float, Gaussian2 | None]] = {}
+        self._map_post_budget = (MAP_POST_BURST_S, 0)  # (seconds left, at tick)
         self.byzantine = (scenario.faults.byzantine if scenario.faults.byzantine is not None
                           and scenario.faults.byzantine.robot == robot else None)  # this agent lies (a test)
         ax, ay = scenario.arena.x, scenario.arena.y
@@ -729,10 +735,22 @@ class AgentCore:
         frame's), remembered per (robot, AP) while the map and the heading are the same."""
         hit = self._map_posts.get((rid, ap))
         if hit is None or hit[0] is not cm or hit[1] != heading:
+            if not self.lockstep and not self._map_post_allowed():
+                return None if hit is None else hit[2]  # an older map's posterior: honest, if less sharp
+            t0 = self.clock()
             k = cm.aps.index(ap)
             box = arena_prior(np.array(self.estimator.cfg.box_half), heading, np.vstack([np.zeros((1, 2)), cm.P]))
             hit = self._map_posts[(rid, ap)] = (cm, heading, map_posterior(cm.P, cm.M[:, k], cm.N[:, k], box))
+            left, at = self._map_post_budget
+            self._map_post_budget = (left - (self.clock() - t0), at)
         return hit[2]
+
+    def _map_post_allowed(self) -> bool:
+        """Whether real time's budget for map posteriors (MAP_POST_S_PER_S) has time left."""
+        left, at = self._map_post_budget
+        left = min(MAP_POST_BURST_S, left + (self.tick - at) * self.sc.dt * MAP_POST_S_PER_S)
+        self._map_post_budget = (left, self.tick)
+        return left > 0.0
 
     def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, heading: float) -> float | None:
         """:func:`claim_chi2` of a claim against the posterior of its own map."""

@@ -104,7 +104,7 @@ def _outliers(values: dict[str, float], ratio: float, margin: float) -> dict[str
 CLAIM_READ_DB2 = 8.0  # dB^2: one reading about its cell's field (the simulated 2 dB + 2 dB)
 CLAIM_DISC_DB2 = 1.0  # dB^2: each cell's own departure from the law
 CLAIM_POS_M2 = CELL_M**2 / 12.0  # m^2 per axis: readings uniform over a cell
-CLAIM_GRID = 48  # candidate AP positions per axis over the prior box
+CLAIM_GRID = 32  # candidate AP positions per axis over the prior box
 CLAIM_RATIO = 2.0  # a claim's chi-square above twice the median robot's ...
 CLAIM_MARGIN = 4.0  # ... and more than this above it is an outlier
 # a map's cells do not err independently (walls and furniture shape the field over metres): its
@@ -130,11 +130,12 @@ def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | No
     xs = np.linspace(center[0] - half[0], center[0] + half[0], CLAIM_GRID)
     ys = np.linspace(center[1] - half[1], center[1] + half[1], CLAIM_GRID)
     C = np.column_stack([a.ravel() for a in np.meshgrid(xs, ys)])
-    d = np.maximum(np.linalg.norm(C[:, None, :] - X[None], axis=2), MIN_DISTANCE_M)  # (G, K)
-    g = -10.0 * np.log10(d)
+    # squared distances (G^2, K) by one GEMM, as log_distance does
+    d2 = np.maximum((C * C).sum(1)[:, None] + (X * X).sum(1)[None, :] - 2.0 * C @ X.T, MIN_DISTANCE_M**2)
+    g = -5.0 * np.log10(d2)
     # |grad| = 10 eta / (ln 10 d), along the line to the AP: one axis of the spread counts
-    slope2 = (10.0 * float(BASE_PRIOR.mean[1]) / LN10) ** 2 * CLAIM_POS_M2 / d**2
-    W = 1.0 / (CLAIM_READ_DB2 / k + CLAIM_DISC_DB2 + slope2)
+    slope2 = (10.0 * float(BASE_PRIOR.mean[1]) / LN10) ** 2 * CLAIM_POS_M2 / d2
+    W = 1.0 / (slope2 + (CLAIM_READ_DB2 / k + CLAIM_DISC_DB2))
     Binv = np.linalg.inv(BASE_PRIOR.cov)
     b = BASE_PRIOR.mean
     A = np.empty((len(C), 2, 2))
@@ -156,8 +157,10 @@ def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | No
 
 def claim_chi2(post: Gaussian2, claim: Array) -> float:
     """The squared Mahalanobis distance of a claimed AP position from ``post``."""
-    d = claim - post.mean
-    return float(d @ np.linalg.solve(post.cov, d))
+    # the 2x2 inverse by hand: at 50 robots every peer's claim is judged twice a second
+    dx, dy = float(claim[0] - post.mean[0]), float(claim[1] - post.mean[1])
+    a, b, c = float(post.cov[0, 0]), float(post.cov[0, 1]), float(post.cov[1, 1])
+    return (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / (a * c - b * b)
 
 
 def claim_outliers(chi2: dict[str, float]) -> dict[str, float]:

@@ -80,7 +80,9 @@ def test_a_d0_liar_is_named_by_every_honest_robot_and_nobody_else_is() -> None:
                                                            "r4": []}
 
 
-@pytest.mark.parametrize("seed", [3, 4])  # 4: only the AP-claim check can tell (its level gap is 5 dB)
+# 4: only the AP-claim checks can tell (its level gap is 5 dB); 10: the liar's claims are never
+# confident enough for the misfit check, only its own map's posterior tells
+@pytest.mark.parametrize("seed", [3, 4, 10])
 def test_an_ap_liar_is_named_by_every_honest_robot_and_nobody_else_is(seed: int) -> None:
     assert _named("faults.byzantine.ap_offset_m=3.0", seed) == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"],
                                                          "r4": []}
