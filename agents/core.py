@@ -45,7 +45,7 @@ from agents.estimation.trust import (
 )
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, Blocked, plan_goal
-from agents.realtime import GOSSIP_BUDGET_PER_S
+from agents.realtime import GOSSIP_BUDGET_PER_S, TickBucket
 from agents.trust import TrustBook
 from swarm.faults import REPLAY_LAG_TICKS, gossip_at, replayed, silent, tampered
 from swarm.messages import (
@@ -204,8 +204,9 @@ class AgentCore:
         self.own_map_tick = -1
         self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
         self._aligned: dict[str, Aligned] = {}
-        self._align_tokens, self._align_tick = ALIGN_BURST, 0  # the redraw budget (ALIGN_PER_S)
-        self._align_rate = ALIGN_PER_S * min(1.0, ALIGN_FULL_PEERS / max(1, scenario.robots.count - 1))
+        # the redraw budget (ALIGN_PER_S, shared out when there are many peers)
+        self._align_bucket = TickBucket(
+            ALIGN_PER_S * min(1.0, ALIGN_FULL_PEERS / max(1, scenario.robots.count - 1)), ALIGN_BURST, scenario.dt)
         # (own fixes, heading, the gossip each peer's kept fix in _eq11_out was computed from)
         self._eq11_memo: tuple[tuple[ApFix, ...], tuple[float, ...], dict[str, Gossip]] = ((), (), {})
         self._align_memo: dict[str, tuple[RelativeFix, Aligned, RelativeFix]] = {}  # per peer: (fix, grid, result)
@@ -232,7 +233,7 @@ class AgentCore:
         self._judged: tuple[tuple[str, int], ...] = ()  # the peers' map ticks last judged
         self._misfits: dict[tuple[str, str], tuple[tuple[float, ...], CellMap, float | None]] = {}
         self._map_posts: dict[tuple[str, str], tuple[CellMap, float, Gaussian2 | None]] = {}
-        self._map_post_budget = (MAP_POST_BURST_S, 0)  # (seconds left, at tick)
+        self._map_post_bucket = TickBucket(MAP_POST_S_PER_S, MAP_POST_BURST_S, scenario.dt)  # wall seconds
         self.byzantine = (scenario.faults.byzantine if scenario.faults.byzantine is not None
                           and scenario.faults.byzantine.robot == robot else None)  # this agent lies (a test)
         ax, ay = scenario.arena.x, scenario.arena.y
@@ -520,16 +521,14 @@ class AgentCore:
             if hit is None or (hit.peer_map_tick, hit.own_map_tick) != (peer[0], self.own_map_tick) or (
                     hit.grid is not None and not hit.grid.covers(mean)):
                 stale.append((-1 if hit is None else hit.tick, _robot_index(rid), rid))
-        earned = (tick - self._align_tick) * self.sc.dt * self._align_rate
-        self._align_tokens = min(ALIGN_BURST, self._align_tokens + earned)
-        self._align_tick = tick
-        if int(self._align_tokens) >= 1:  # a redraw is due: the waiting ones queue as they were
+        tokens = self._align_bucket.refill(tick)
+        if int(tokens) >= 1:  # a redraw is due: the waiting ones queue as they were
             for rid, (entry, queued, _) in wait.items():
                 todo[rid] = entry
                 stale.append(queued)
         stale.sort()
-        redraw = min(len(stale), int(self._align_tokens))
-        self._align_tokens -= redraw
+        redraw = min(len(stale), int(tokens))
+        self._align_bucket.left -= redraw
         for _, _, rid in stale[:redraw]:
             phi, _, mean, (peer_tick, cm) = todo[rid]
             grid = alignment(self.own_map, cm, np.array(mean), np.array(fixes[rid].cov), rot(phi))
@@ -697,6 +696,7 @@ class AgentCore:
         self._judged = key
         judged: Counter[str] = Counter()
         failed: dict[str, list[str]] = {}
+        heads = {rid: gossip[rid].frame_heading for rid in maps} | {self.robot: self.heading.mean}
         for ap in self.estimator.ap_ids:
             f = self.fixes.get(ap)
             if f is None or not f.ready:
@@ -709,7 +709,6 @@ class AgentCore:
             misfits = {rid: v for rid, (cm, at) in claims.items()
                        if ap in cm.aps and (v := self._misfit(rid, ap, cm, at, eta)) is not None}
             # every claim, confident or not, against the posterior its own map implies
-            heads = {rid: gossip[rid].frame_heading for rid in maps} | {self.robot: self.heading.mean}
             every = {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
                      if (e := gossip[rid].ap.get(ap)) is not None} | {self.robot: (self.own_map, np.array([f.x, f.y]))}
             chi2 = {rid: v for rid, (cm, at) in every.items()
@@ -735,22 +734,14 @@ class AgentCore:
         frame's), remembered per (robot, AP) while the map and the heading are the same."""
         hit = self._map_posts.get((rid, ap))
         if hit is None or hit[0] is not cm or hit[1] != heading:
-            if not self.lockstep and not self._map_post_allowed():
+            if not self.lockstep and self._map_post_bucket.refill(self.tick) <= 0.0:
                 return None if hit is None else hit[2]  # an older map's posterior: honest, if less sharp
             t0 = self.clock()
             k = cm.aps.index(ap)
             box = arena_prior(np.array(self.estimator.cfg.box_half), heading, np.vstack([np.zeros((1, 2)), cm.P]))
             hit = self._map_posts[(rid, ap)] = (cm, heading, map_posterior(cm.P, cm.M[:, k], cm.N[:, k], box))
-            left, at = self._map_post_budget
-            self._map_post_budget = (left - (self.clock() - t0), at)
+            self._map_post_bucket.left -= self.clock() - t0
         return hit[2]
-
-    def _map_post_allowed(self) -> bool:
-        """Whether real time's budget for map posteriors (MAP_POST_S_PER_S) has time left."""
-        left, at = self._map_post_budget
-        left = min(MAP_POST_BURST_S, left + (self.tick - at) * self.sc.dt * MAP_POST_S_PER_S)
-        self._map_post_budget = (left, self.tick)
-        return left > 0.0
 
     def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, heading: float) -> float | None:
         """:func:`claim_chi2` of a claim against the posterior of its own map."""

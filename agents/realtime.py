@@ -5,6 +5,8 @@ In lockstep none of these apply: every tick is estimated, gossiped and refitted 
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 # A refit's worker CPU spread over at least this many milliseconds per sample (a 100 ms refit
 # then runs every 25 samples, not every 5), so N agents fit on a small machine; ``swarm run``
 # lowers it to each agent's share when many agents share the machine (1.0 ms cost 3 robots at
@@ -16,3 +18,24 @@ REALTIME_REFIT_MS_PER_SAMPLE = 4.0
 GOSSIP_BUDGET_PER_S = 100.0
 # Niceness of the refit worker thread: every agent's cycle comes before any refit.
 REFIT_NICE = 5
+
+
+@dataclass
+class TickBucket:
+    """A token bucket filled by run time: ``rate`` per second of run (``dt`` per tick), holding at
+    most ``burst`` and full at the start. The caller spends what it uses."""
+
+    rate: float
+    burst: float
+    dt: float
+    left: float = field(init=False)
+    tick: int = 0
+
+    def __post_init__(self) -> None:
+        self.left = self.burst
+
+    def refill(self, tick: int) -> float:
+        """What is left at ``tick``, after the run time since the last refill is earned."""
+        self.left = min(self.burst, self.left + (tick - self.tick) * self.dt * self.rate)
+        self.tick = tick
+        return self.left

@@ -1,6 +1,6 @@
 """Judging a peer's gossip against its own readings (robust fusion).
 
-Pure and vectorized. Two checks, each built so that honest robots pass them by a wide margin:
+Pure and vectorized. Three checks, each built so that honest robots pass them by a wide margin:
 
 * **channel summary against the peer's own map** (:func:`map_level`, :func:`level_contradicts`):
   the d0 a peer gossips must match the level its own map summary implies at its own AP claim (one
@@ -80,18 +80,17 @@ def level_contradicts(level: float, d0: float, d0_var: float) -> bool:
 
 def misfit_outliers(misfits: dict[str, float]) -> dict[str, float]:
     """The robots whose misfit stands out against the median robot's (at least 3 judged)."""
-    return _outliers(misfits, MISFIT_RATIO, MISFIT_MARGIN_DB)
+    return _outliers(misfits, MISFIT_RATIO, MISFIT_MARGIN_DB, MIN_JUDGED)
 
 
-def _outliers(values: dict[str, float], ratio: float, margin: float) -> dict[str, float]:
+def _outliers(values: dict[str, float], ratio: float, margin: float, least: int) -> dict[str, float]:
     """The values above both ``ratio`` times and ``margin`` more than their median (at least
-    :data:`MIN_JUDGED` of them: a median needs a majority)."""
-    if len(values) < MIN_JUDGED:
+    ``least`` of them: a median needs a majority)."""
+    if len(values) < least:
         return {}
     med = float(np.median(list(values.values())))
     limit = max(ratio * med, med + margin)
     return {r: v for r, v in values.items() if v > limit}
-
 
 
 # ----------------------------------------------------------------------------- claim vs own map
@@ -167,4 +166,4 @@ def claim_outliers(chi2: dict[str, float]) -> dict[str, float]:
     """The robots whose claim sits much farther from their own map's posterior than the median
     robot's does (at least :data:`CLAIM_MIN_JUDGED` judged): relative, as the misfit check, since
     real radio puts every honest claim some way from what the law reads off a map."""
-    return _outliers(chi2, CLAIM_RATIO, CLAIM_MARGIN) if len(chi2) >= CLAIM_MIN_JUDGED else {}
+    return _outliers(chi2, CLAIM_RATIO, CLAIM_MARGIN, CLAIM_MIN_JUDGED)
