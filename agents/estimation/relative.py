@@ -30,6 +30,7 @@ from swarm.errors import EstimationError
 
 Array = NDArray[np.float64]
 CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of freedom
+FUSE_JITTER = 1e-12  # m^2 added to each covariance's diagonal before it is inverted
 
 
 def inside95(dx: float, dy: float, xx: float, xy: float, yy: float) -> bool:
@@ -114,7 +115,7 @@ def fuse(estimates: list[tuple[Array, Array]]) -> tuple[Array, Array]:
         raise EstimationError("fuse: expected at least one estimate, got none")
     if len(estimates) == 1:
         return estimates[0]
-    infos = [np.linalg.inv(S + 1e-12 * np.eye(2)) for _, S in estimates]
+    infos = [np.linalg.inv(S + FUSE_JITTER * np.eye(2)) for _, S in estimates]
     info = sum(infos)
     vec = sum(np.einsum("...ij,...j->...i", Si, p) for Si, (p, _) in zip(infos, estimates, strict=True))
     P = np.linalg.inv(info)
@@ -131,31 +132,66 @@ def birge_ratio(p: Array, infos: list[NDArray[np.floating[Any]]], estimates: lis
 
 
 def locate_neighbors(me: FrameView, peers: dict[str, FrameView]) -> dict[str, RelativeFix]:
-    """Every peer's position in my frame at once (peers grouped by the APs they share with me);
-    peers sharing no AP are left out."""
-    groups: dict[tuple[str, ...], list[str]] = {}
-    for rid, peer in peers.items():
-        common = tuple(sorted(set(me.ap) & set(peer.ap)))
-        if common:
-            groups.setdefault(common, []).append(rid)
+    """Every peer's position in my frame from every AP we both estimate; peers sharing no AP are
+    left out. Plain floats, peer by peer: an agent computes a few new peers a tick, where numpy's
+    per-call cost is most of the work (:func:`relative_position` and :func:`fuse` are the same
+    maths over arrays, and the tests hold the two together)."""
     out: dict[str, RelativeFix] = {}
-    for common, rids in groups.items():
-        pos = np.array([peers[r].position for r in rids], float)
-        psi = np.array([peers[r].frame_heading for r in rids])
-        hv = me.heading_var + np.array([peers[r].heading_var for r in rids])
-        per_ap = []
-        for ap in common:
-            a_i, S_i = me.ap[ap]
-            a_j = np.array([peers[r].ap[ap][0] for r in rids], float)
-            S_j = np.array([peers[r].ap[ap][1] for r in rids], float)
-            per_ap.append(relative_position(np.asarray(a_i, float), np.asarray(S_i, float), a_j, S_j, pos,
-                                            me.frame_heading, psi, hv))
-        p, S = fuse(per_ap)
-        for k, rid in enumerate(rids):
-            out[rid] = RelativeFix((float(p[k, 0]), float(p[k, 1])),
-                                   ((float(S[k, 0, 0]), float(S[k, 0, 1])), (float(S[k, 1, 0]), float(S[k, 1, 1]))),
-                                   common)
+    mine = {ap: (float(a[0]), float(a[1]), *_upper(S)) for ap, (a, S) in me.ap.items()}
+    for rid, peer in peers.items():
+        common = tuple(sorted(mine.keys() & peer.ap.keys()))
+        if not common:
+            continue
+        phi = peer.frame_heading - me.frame_heading
+        c, s = math.cos(phi), math.sin(phi)
+        hv = me.heading_var + peer.heading_var
+        px, py = peer.position
+        ests = [_eq11(mine[ap], peer.ap[ap], px, py, c, s, hv) for ap in common]
+        x, y, xx, xy, yy = ests[0] if len(ests) == 1 else _fuse(ests)
+        out[rid] = RelativeFix((x, y), ((xx, xy), (xy, yy)), common)
     return out
+
+
+Est2 = tuple[float, float, float, float, float]  # x, y and the covariance's upper triangle
+
+
+def _upper(S: Cov2) -> tuple[float, float, float]:
+    return float(S[0][0]), float(S[0][1]), float(S[1][1])
+
+
+def _eq11(mine: Est2, theirs: tuple[tuple[float, float], Cov2], px: float, py: float,
+          c: float, s: float, hv: float) -> Est2:
+    """:func:`relative_position` for one peer and one AP; ``(c, s)`` = cos, sin of the frames'
+    heading difference."""
+    ax, ay, sxx, sxy, syy = mine
+    (bx, by), T = theirs
+    txx, txy, tyy = _upper(T)
+    vx, vy = px - bx, py - by
+    jx, jy = -s * vx - c * vy, c * vx - s * vy  # dR/dphi v
+    u, w = c * txx - s * txy, c * txy - s * tyy  # first row of R T
+    g, h = s * txx + c * txy, s * txy + c * tyy  # second row of R T
+    rxy = 0.5 * ((u * s + w * c) + (g * c - h * s))  # R T R^T, symmetrized as relative_position does
+    return (ax + c * vx - s * vy, ay + s * vx + c * vy, sxx + (u * c - w * s) + hv * jx * jx,
+            sxy + rxy + hv * jx * jy, syy + (g * s + h * c) + hv * jy * jy)
+
+
+def _fuse(ests: list[Est2]) -> Est2:
+    """:func:`fuse` (inverse-covariance weights, the Birge ratio) of one peer's per-AP estimates."""
+    infos = []
+    Ixx = Ixy = Iyy = vx = vy = 0.0
+    for x, y, xx, xy, yy in ests:
+        xx, yy = xx + FUSE_JITTER, yy + FUSE_JITTER
+        det = xx * yy - xy * xy
+        a, b, d = yy / det, -xy / det, xx / det
+        infos.append((a, b, d, x, y))
+        Ixx, Ixy, Iyy = Ixx + a, Ixy + b, Iyy + d
+        vx, vy = vx + a * x + b * y, vy + b * x + d * y
+    det = Ixx * Iyy - Ixy * Ixy
+    Pxx, Pxy, Pyy = Iyy / det, -Ixy / det, Ixx / det
+    px, py = Pxx * vx + Pxy * vy, Pxy * vx + Pyy * vy
+    chi2 = sum(a * (x - px) ** 2 + 2.0 * b * (x - px) * (y - py) + d * (y - py) ** 2 for a, b, d, x, y in infos)
+    k = max(1.0, chi2 / (2 * (len(ests) - 1)))
+    return px, py, Pxx * k, Pxy * k, Pyy * k
 
 
 def locate_neighbor(me: FrameView, peer: FrameView) -> RelativeFix | None:

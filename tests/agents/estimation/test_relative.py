@@ -64,7 +64,9 @@ def test_locate_neighbor_uses_common_aps_only() -> None:
     assert locate_neighbor(me, FrameView({"z": ((0, 0), np.eye(2))}, (0, 0), 0)) is None
 
 
-def test_vectorized_eq11_matches_one_peer_at_a_time() -> None:
+def test_peer_by_peer_eq11_matches_the_array_form() -> None:
+    """locate_neighbors (plain floats, peer by peer) against relative_position and fuse (arrays):
+    the same maths, one to rounding, for one AP and several, with heading variance."""
     from agents.estimation.relative import locate_neighbors
 
     rng = np.random.default_rng(5)
@@ -77,10 +79,16 @@ def test_vectorized_eq11_matches_one_peer_at_a_time() -> None:
     peers = {f"r{k}": FrameView({ap: (tuple(rng.normal(size=2)), spd()) for ap in aps},
                                 tuple(rng.normal(size=2)), float(rng.uniform(-3, 3)), 0.02)
              for k, aps in enumerate([("a",), ("a", "b"), ("b",), ("a", "b"), ("z",)], start=1)}
-    both = locate_neighbors(me, peers)
-    assert set(both) == {"r1", "r2", "r3", "r4"}  # r5 shares no AP
-    for rid, fix in both.items():
-        one = locate_neighbor(me, peers[rid])
-        assert one is not None and one.aps_used == fix.aps_used
-        np.testing.assert_allclose(fix.position, one.position, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(fix.cov, one.cov, rtol=1e-12, atol=1e-12)
+    got = locate_neighbors(me, peers)
+    assert set(got) == {"r1", "r2", "r3", "r4"}  # r5 shares no AP
+    for rid, fix in got.items():
+        peer = peers[rid]
+        per_ap = [relative_position(np.array(me.ap[ap][0]), np.asarray(me.ap[ap][1]), np.array(peer.ap[ap][0]),
+                                    np.asarray(peer.ap[ap][1]), np.array(peer.position), me.frame_heading,
+                                    peer.frame_heading, me.heading_var + peer.heading_var)
+                  for ap in fix.aps_used]
+        p, S = fuse(per_ap)
+        assert fix.aps_used == tuple(sorted(set(me.ap) & set(peer.ap)))
+        np.testing.assert_allclose(fix.position, p, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fix.cov, S, rtol=1e-12, atol=1e-12)
+    assert len({f.aps_used for f in got.values()}) == 3  # one AP, the other, and both fused
