@@ -22,7 +22,7 @@ from pathlib import Path
 from agents.estimation.gp import Hyper
 from swarm.errors import MessageError
 from swarm.jsonl import JsonLines, read_records
-from swarm.messages import Sense, decode, to_builtins
+from swarm.messages import Sense, decode, encode
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,9 @@ class Journal:
         self._hyper: dict[str, tuple[Hyper, int]] = {}
 
     def tick(self, sense: Sense | None, seq: int) -> None:
-        self._lines.write({"sense": to_builtins(sense), "seq": seq} if sense is not None else {"seq": seq})
+        # the sense as the wire encodes it (one line a tick, the agent's hot path)
+        head = b'{"sense":' + encode(sense) + b"," if sense is not None else b"{"
+        self._lines.write_line(head + b'"seq":%d}\n' % seq)
 
     def hyper(self, hyper: dict[str, Hyper], models: dict[str, int]) -> None:
         """Write the hyperparameters (and residual model) when a refit changed them."""

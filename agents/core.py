@@ -82,8 +82,9 @@ HEADING_VAR_TOL_REL = 0.05
 HEADING_VAR_TOL_ABS = 1e-8
 MISFIT_ETA_DECIMALS = 4  # a claim's misfit is reused while the judge's path loss exponent agrees to 1e-4
 # real time: the AP-claim check runs at most this often (a new map summary arrives almost every
-# tick at 50 robots, and each judgement walks every peer's claims); lockstep judges every new map
-JUDGE_PER_S = 2.0
+# tick at 50 robots, and each judgement walks every peer's claims); lockstep judges every new map.
+# Once a second, not twice: at 50 robots and 10 Hz the check then costs 0.08 ms an agent-tick, not 0.11
+JUDGE_PER_S = 1.0
 # real time: wall seconds per second of run time for the posteriors of peers' maps (one of a
 # 145-cell map, 50 robots' budget, takes about 10 ms): at scale a peer's map is judged that way
 # every few minutes (0.05 ms of the 2.5 ms an agent-tick may cost), in lockstep every time
@@ -766,7 +767,8 @@ class AgentCore:
         axis), then, for a peer named for an AP claim its own map contradicts, by the arena (it
         may be anywhere). Eq. 11 of validated, finite inputs is finite; a non-finite fix is
         dropped here rather than sent."""
-        speed, dt, suspects = self.sc.robots.max_speed, self.sc.dt, self.trust.suspects
+        step = self.sc.robots.max_speed * self.sc.dt
+        anywhere = {rid for rid in self.trust.suspects if self.trust.named(rid, "ap_claim")}
         out = {}
         for rid in sorted(fixes):
             f = fixes[rid]
@@ -775,11 +777,13 @@ class AgentCore:
             age = tick - gossip[rid].tick
             (xx, xy), (yx, yy) = f.cov
             if age > 0:
-                r = age * speed * dt
+                r = age * step
                 xx, yy = xx + r * r / 4.0, yy + r * r / 4.0
-            if rid in suspects and self.trust.named(rid, "ap_claim"):
+            else:
+                age = 0
+            if rid in anywhere:
                 xx, yy = xx + self.suspect_var, yy + self.suspect_var
-            out[rid] = Neighbor(x=f.position[0], y=f.position[1], cov=((xx, xy), (yx, yy)), age_ticks=max(0, age))
+            out[rid] = Neighbor(x=f.position[0], y=f.position[1], cov=((xx, xy), (yx, yy)), age_ticks=age)
         return out
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:

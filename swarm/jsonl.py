@@ -30,7 +30,10 @@ class JsonLines:
         self._good = self._f.seek(0, 2)
 
     def write(self, record: dict[str, Any]) -> None:
-        data = (json.dumps(record, separators=(",", ":")) + "\n").encode("utf-8")
+        self.write_line((json.dumps(record, separators=(",", ":")) + "\n").encode("utf-8"))
+
+    def write_line(self, data: bytes) -> None:
+        """One line already encoded (a JSON object and its newline)."""
         try:
             view = memoryview(data)
             while view:

@@ -18,9 +18,8 @@ value (never below 1): consistent estimates keep the product, inconsistent ones 
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -77,11 +76,13 @@ class RelativeFix:
     position: tuple[float, float]
     cov: tuple[tuple[float, float], tuple[float, float]]
     aps_used: tuple[str, ...]
+    # every number finite: checked once, when the fix is made (an agent reads it for every peer
+    # every tick, and reuses a fix for many ticks)
+    finite: bool = field(init=False, repr=False, compare=False)
 
-    @functools.cached_property
-    def finite(self) -> bool:
-        """Every number finite; checked once per fix (an agent reuses a fix for many ticks)."""
-        return all(math.isfinite(v) for v in (*self.position, *self.cov[0], *self.cov[1]))
+    def __post_init__(self) -> None:
+        ok = all(math.isfinite(v) for v in (*self.position, *self.cov[0], *self.cov[1]))
+        object.__setattr__(self, "finite", ok)
 
 
 def _cov2(S: Array | float, shape: tuple[int, ...]) -> Array:
