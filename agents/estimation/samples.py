@@ -25,74 +25,103 @@ def _d2(X: Array, x: Array) -> Array:
 
 class SampleSet:
     """Samples with each one's nearest neighbour kept up to date, so finding the closest pair is
-    O(M) per added sample rather than a full O(M^2) distance matrix."""
+    O(M) per added sample rather than a full O(M^2) distance matrix. The arrays are preallocated
+    to capacity (one sample over it while merging) and updated in place: an agent adds a sample
+    every tick, and appending reallocates every array each time. ``X``, ``y``, ``w`` are views of
+    the first ``n`` rows: valid until the next :meth:`add` (copy what is kept)."""
 
     def __init__(self, capacity: int) -> None:
         if capacity < 2:
             raise EstimationError(f"sample capacity: expected >= 2, got {capacity}")
         self.capacity = capacity
-        self.X = np.zeros((0, 2))
-        self.y = np.zeros(0)
-        self.w = np.zeros(0)
-        self.nn_d2 = np.zeros(0)  # squared distance of each sample to its nearest other sample
-        self.nn = np.zeros(0, dtype=int)  # and that sample's index
+        size = capacity + 1
+        self._X = np.zeros((size, 2))
+        self._y = np.zeros(size)
+        self._w = np.zeros(size)
+        self._nn_d2 = np.zeros(size)  # squared distance of each sample to its nearest other sample
+        self._nn = np.zeros(size, dtype=int)  # and that sample's index
+        self._n = 0
         self.merged = 0
 
     @property
     def n(self) -> int:
-        return len(self.y)
+        return self._n
+
+    @property
+    def X(self) -> Array:
+        return self._X[: self._n]
+
+    @property
+    def y(self) -> Array:
+        return self._y[: self._n]
+
+    @property
+    def w(self) -> Array:
+        return self._w[: self._n]
+
+    @property
+    def nn_d2(self) -> Array:
+        return self._nn_d2[: self._n]
+
+    @property
+    def nn(self) -> NDArray[np.intp]:
+        return self._nn[: self._n]
 
     def add(self, x: Array | tuple[float, float], y: float) -> None:
         x = np.asarray(x, dtype=float).reshape(2)
         if not (np.isfinite(x).all() and np.isfinite(y)):
             raise EstimationError(f"sample: expected finite position and RSSI, got x={x}, y={y}")
-        self._insert(x)
-        self.y = np.append(self.y, float(y))
-        self.w = np.append(self.w, 1.0)
-        if self.n > self.capacity:
+        n = self._n
+        if n:
+            d = _d2(self._X[:n], x)
+            nn_d2, nn = self._nn_d2[:n], self._nn[:n]
+            closer = d < nn_d2
+            nn_d2[closer] = d[closer]
+            nn[closer] = n
+            k = int(np.argmin(d))
+            self._nn_d2[n], self._nn[n] = d[k], k
+        else:
+            self._nn_d2[n], self._nn[n] = np.inf, 0
+        self._X[n], self._y[n], self._w[n] = x, float(y), 1.0
+        self._n = n + 1
+        if self._n > self.capacity:
             self._merge_closest()
-
-    def _insert(self, x: Array) -> None:
-        d = _d2(self.X, x)
-        closer = d < self.nn_d2
-        self.nn_d2 = np.where(closer, d, self.nn_d2)
-        self.nn = np.where(closer, self.n, self.nn)
-        k = int(np.argmin(d)) if len(d) else 0
-        self.nn_d2 = np.append(self.nn_d2, d[k] if len(d) else np.inf)
-        self.nn = np.append(self.nn, k)
-        self.X = np.vstack([self.X, x])
 
     def _refresh(self, idx: NDArray[np.intp]) -> None:
         """Recompute the nearest neighbour of the samples ``idx`` (one distance block for all)."""
         if not len(idx):
             return
-        d = self.X[idx, None, :] - self.X[None, :, :]
+        X = self.X
+        d = X[idx, None, :] - X[None, :, :]
         D = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
         D[np.arange(len(idx)), idx] = np.inf
         k = np.argmin(D, axis=1)
-        self.nn_d2[idx], self.nn[idx] = D[np.arange(len(idx)), k], k
+        self._nn_d2[idx], self._nn[idx] = D[np.arange(len(idx)), k], k
 
     def _merge_closest(self) -> None:
-        r = int(np.argmin(self.nn_d2))
-        i, j = sorted((r, int(self.nn[r])))
-        wi, wj = self.w[i], self.w[j]
-        self.X[i] = (wi * self.X[i] + wj * self.X[j]) / (wi + wj)
-        self.y[i] = (wi * self.y[i] + wj * self.y[j]) / (wi + wj)
-        self.w[i] = wi + wj
-        stale = (self.nn == i) | (self.nn == j)
-        self.X = np.delete(self.X, j, axis=0)
-        self.y = np.delete(self.y, j)
-        self.w = np.delete(self.w, j)
-        self.nn_d2 = np.delete(self.nn_d2, j)
-        self.nn = np.delete(self.nn, j)
-        stale = np.delete(stale, j)
-        self.nn = np.where(self.nn > j, self.nn - 1, self.nn)
+        n = self._n
+        X, y, w, nn_d2, nn = self._X, self._y, self._w, self._nn_d2, self._nn
+        r = int(np.argmin(nn_d2[:n]))
+        i, j = sorted((r, int(nn[r])))
+        wi, wj = w[i], w[j]
+        X[i] = (wi * X[i] + wj * X[j]) / (wi + wj)
+        y[i] = (wi * y[i] + wj * y[j]) / (wi + wj)
+        w[i] = wi + wj
+        stale = (nn[:n] == i) | (nn[:n] == j)
+        # sample j leaves: the rows after it move up one, in place
+        for a in (X, y, w, nn_d2, nn):
+            a[j : n - 1] = a[j + 1 : n]
+        stale[j : n - 1] = stale[j + 1 : n]
+        n = self._n = n - 1
+        stale = stale[:n]
+        nn_v, nn_d2_v = nn[:n], nn_d2[:n]
+        nn_v[nn_v > j] -= 1
         # the merged sample moved: it may now be nearer to others than their neighbour was
-        d = _d2(self.X, self.X[i])
+        d = _d2(X[:n], X[i])
         d[i] = np.inf
-        closer = d < self.nn_d2
-        self.nn_d2 = np.where(closer, d, self.nn_d2)
-        self.nn = np.where(closer, i, self.nn)
+        closer = d < nn_d2_v
+        nn_d2_v[closer] = d[closer]
+        nn_v[closer] = i
         stale[i] = True
-        self._refresh(np.flatnonzero(stale & ~closer | (np.arange(self.n) == i)))
+        self._refresh(np.flatnonzero(stale & ~closer | (np.arange(n) == i)))
         self.merged += 1
