@@ -48,7 +48,7 @@ class SampleSet:
         return self._n
 
     @property
-    def X(self) -> Array:
+    def X(self) -> Array:  # noqa: N802  # the GP design matrix, as everywhere in agents.estimation
         return self._X[: self._n]
 
     @property
