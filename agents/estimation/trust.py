@@ -156,7 +156,7 @@ def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | No
 
 def claim_chi2(post: Gaussian2, claim: Array) -> float:
     """The squared Mahalanobis distance of a claimed AP position from ``post``."""
-    # the 2x2 inverse by hand: at 50 robots every peer's claim is judged twice a second
+    # the 2x2 inverse by hand: at 50 robots every peer's claim is judged once a second
     dx, dy = float(claim[0] - post.mean[0]), float(claim[1] - post.mean[1])
     a, b, c = float(post.cov[0, 0]), float(post.cov[0, 1]), float(post.cov[1, 1])
     return (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / (a * c - b * b)
