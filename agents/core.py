@@ -232,6 +232,7 @@ class AgentCore:
         self.first_tick = -1  # the first tick this process sensed (it heard no map before it)
         self.trust = TrustBook(robot)
         self._judged: tuple[tuple[str, int], ...] = ()  # the peers' map ticks last judged
+        self._claim_failed_on: dict[str, int] = {}  # the map tick of each peer's last failed AP claims
         self._misfits: dict[tuple[str, str], tuple[tuple[float, ...], CellMap, float | None]] = {}
         self._map_posts: dict[tuple[str, str], tuple[CellMap, float, Gaussian2 | None]] = {}
         self._map_post_bucket = TickBucket(MAP_POST_S_PER_S, MAP_POST_BURST_S, scenario.dt)  # wall seconds
@@ -726,7 +727,10 @@ class AgentCore:
             for rid, why in here.items():
                 failed.setdefault(rid, []).append(f"{ap} {', '.join(why)}")
         for rid, why in failed.items():
-            if rid != self.robot and len(why) > judged[rid] / 2:
+            # one failure per map summary of the peer: judged again (a new map of someone else's
+            # changes the median), the same map and claim are not new evidence
+            if rid != self.robot and len(why) > judged[rid] / 2 and self._claim_failed_on.get(rid) != maps[rid][0]:
+                self._claim_failed_on[rid] = maps[rid][0]
                 self.trust.fail(rid, "ap_claim", f"AP estimates off its own map at {len(why)} of "
                                 f"{judged[rid]} APs: {'; '.join(why[:3])}")
 

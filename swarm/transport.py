@@ -70,6 +70,17 @@ LINK_BUFFERS: dict[str, object] = {
                                      "data_high": 2, "data": 4, "data_low": 4, "background": 4},
     "transport/link/rx/max_message_size": 8 * MAX_PAYLOAD_BYTES,
 }
+# A link silent for LEASE_MS closes its session (keep-alives every quarter of it), and a client
+# tries its endpoints again every RETRY_MS: a host whose cable is out for 5 s reconnects within a
+# quarter second of its return and heals from the histories. zenoh's defaults (10 s, and retries
+# backing off from 1 s to 4 s) kept the session open through the cut, and TCP's retransmission
+# backoff then held the agent 1.8-2.3 s after the link came back (README "Cut links").
+LEASE_MS = 3000
+RETRY_MS = 250
+LINK_TIMING: dict[str, object] = {
+    "transport/link/tx/lease": LEASE_MS,
+    "connect/retry": {"period_init_ms": RETRY_MS, "period_max_ms": RETRY_MS, "period_increase_factor": 2},
+}
 
 
 def make_config(ep: Endpoints) -> zenoh.Config:
@@ -89,7 +100,7 @@ def make_config(ep: Endpoints) -> zenoh.Config:
         # pools (1 GB resident each) for no gain at our message sizes, and robots on their own
         # hosts never share memory. A user's config file decides for itself.
         conf.insert_json5("transport/shared_memory/enabled", "false")
-        for key, value in LINK_BUFFERS.items():
+        for key, value in (LINK_BUFFERS | LINK_TIMING).items():
             conf.insert_json5(key, json.dumps(value))
     if ep.mode not in {"peer", "client", "router"}:
         raise InputError(f"mode: expected peer, client or router, got {ep.mode!r}")
@@ -99,7 +110,8 @@ def make_config(ep: Endpoints) -> zenoh.Config:
     if ep.tls is not None:
         _tls(conf, ep.tls)
     conf.insert_json5("scouting/multicast/enabled", json.dumps(ep.multicast))
-    # Retry connecting forever at a short period: the entry node may start after us.
+    # Retry connecting forever (at RETRY_MS unless a config file says otherwise): the entry node
+    # may start after us.
     conf.insert_json5("connect/timeout_ms", "-1")
     conf.insert_json5("connect/exit_on_failure", "false")
     for key, value in ep.extra.items():

@@ -129,9 +129,9 @@ def test_hand_started_hosts_give_the_loopback_estimates(lan: Lan, tmp_path: Path
 
 
 RT_TICKS = 600  # 20 s at 30 Hz: the link is cut 4 s in, for 5 s
-# the target is 2 s; TCP's retransmission backoff after 5 s of silence is 1-2 s of it, and
-# with two benchmarks beside the suite this machine measured 2.2-2.3 s: the test guards 3 s and
-# prints what it measured (README "Cut links")
+# the target is 2 s: with a 3 s lease and 0.25 s retries (swarm.transport) this machine
+# measured 0.15-0.86 s (1.8-2.3 s with zenoh's defaults); the test guards 3 s, generous for a
+# loaded CI machine, and prints what it measured (README "Cut links")
 CUT_AFTER_S, CUT_S, BACK_WITHIN_S = 4.0, 5.0, 3.0
 
 
