@@ -710,11 +710,13 @@ class AgentCore:
                        if (e := gossip[rid].ap.get(ap)) is not None and e.var <= CLAIM_MAX_VAR}
             misfits = {rid: v for rid, (cm, at) in claims.items()
                        if ap in cm.aps and (v := self._misfit(rid, ap, cm, at, eta)) is not None}
-            # every claim, confident or not, against the posterior its own map implies
-            every = {rid: (cm, np.array([e.x, e.y])) for rid, (_, cm) in maps.items()
-                     if (e := gossip[rid].ap.get(ap)) is not None} | {self.robot: (self.own_map, np.array([f.x, f.y]))}
-            chi2 = {rid: v for rid, (cm, at) in every.items()
-                    if ap in cm.aps and (v := self._claim_chi2(rid, ap, cm, at, heads[rid])) is not None}
+            # every claim, confident or not, with its own covariance, against the posterior its
+            # own map implies
+            every = {rid: (cm, np.array([e.x, e.y]), _upper(e.cov, e.var)) for rid, (_, cm) in maps.items()
+                     if (e := gossip[rid].ap.get(ap)) is not None}
+            every[self.robot] = (self.own_map, np.array([f.x, f.y]), _upper(f.cov, f.var))
+            chi2 = {rid: v for rid, (cm, at, cov) in every.items()
+                    if ap in cm.aps and (v := self._claim_chi2(rid, ap, cm, at, cov, heads[rid])) is not None}
             verdicts = [(vals, out, unit) for vals, out, unit, least in
                         ((misfits, misfit_outliers(misfits), "dB", MIN_JUDGED),
                          (chi2, claim_outliers(chi2), "chi-square", CLAIM_MIN_JUDGED)) if len(vals) >= least]
@@ -748,10 +750,12 @@ class AgentCore:
             self._map_post_bucket.left -= self.clock() - t0
         return hit[2]
 
-    def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, heading: float) -> float | None:
-        """:func:`claim_chi2` of a claim against the posterior of its own map."""
+    def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, cov: tuple[float, float, float],
+                    heading: float) -> float | None:
+        """:func:`claim_chi2` of a claim (``cov``: its covariance's upper triangle) against the
+        posterior of its own map."""
         post = self._map_post(rid, ap, cm, heading)
-        return None if post is None else claim_chi2(post, at)
+        return None if post is None else claim_chi2(post, at, cov)
 
     def _misfit(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, eta: float) -> float | None:
         """:func:`map_misfit`, remembered per (robot, AP) while the map, the claim and ``eta`` are
@@ -876,6 +880,11 @@ def _same_heading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
     last bits with every reading, which would recompute every peer's fix every tick."""
     return len(a) == len(b) == 2 and abs(a[0] - b[0]) <= HEADING_TOL_RAD and (
         abs(a[1] - b[1]) <= HEADING_VAR_TOL_REL * max(a[1], b[1]) + HEADING_VAR_TOL_ABS)
+
+
+def _upper(cov: tuple[float, float, float] | None, var: float) -> tuple[float, float, float]:
+    """A 2x2 covariance's upper triangle; isotropic ``var`` when there is none (as on the wire)."""
+    return cov if cov is not None else (var, 0.0, var)
 
 
 def _robot_index(rid: str) -> int:

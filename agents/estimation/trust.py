@@ -154,11 +154,16 @@ def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | No
     return Gaussian2(mean, 0.5 * (cov + cov.T))
 
 
-def claim_chi2(post: Gaussian2, claim: Array) -> float:
-    """The squared Mahalanobis distance of a claimed AP position from ``post``."""
+def claim_chi2(post: Gaussian2, claim: Array, claim_cov: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> float:
+    """The squared Mahalanobis distance of a claimed AP position from ``post``, under both
+    covariances: the claim's own ``claim_cov`` (upper triangle) counts, since a claim that says it
+    does not know (a box-wide posterior: all 50 robots' of a 30 s run at 50 robots) agrees with
+    any map; with it left out, honest robots whose maps had passed near the AP sat 5-58 chi-square
+    from them and were named."""
     # the 2x2 inverse by hand: at 50 robots every peer's claim is judged once a second
     dx, dy = float(claim[0] - post.mean[0]), float(claim[1] - post.mean[1])
-    a, b, c = float(post.cov[0, 0]), float(post.cov[0, 1]), float(post.cov[1, 1])
+    a, b, c = (float(post.cov[0, 0]) + claim_cov[0], float(post.cov[0, 1]) + claim_cov[1],
+               float(post.cov[1, 1]) + claim_cov[2])
     return (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / (a * c - b * b)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.estimation.alignment import CellMap, cell_map
-from agents.estimation.ap_posterior import Q95, arena_prior
+from agents.estimation.ap_posterior import Q95, Gaussian2, arena_prior
 from agents.estimation.trust import (
     claim_chi2,
     claim_outliers,
@@ -93,3 +93,19 @@ def test_a_claim_3_m_from_its_own_maps_posterior_stands_out() -> None:
         chi2[f"r{k}"] = claim_chi2(post, ap + (np.array([3.0, 0.0]) if k == 4 else post.mean - ap))
     assert list(claim_outliers(chi2)) == ["r4"]
     assert map_posterior(cm.P[:1], cm.M[:1, 0], np.array([3.0]), box) is None  # too few readings
+
+
+def test_a_claim_that_says_it_does_not_know_agrees_with_any_map() -> None:
+    """The claim's own covariance counts: at 50 robots every claim of a 30 s run is box-wide
+    (std 4 m), and honest robots whose maps had passed near the AP sat 5-58 chi-square from a sharp
+    posterior of their own map when only the map's covariance counted."""
+    post = Gaussian2(np.array([-2.5, 0.7]), np.diag([0.09, 0.09]))
+    claim = np.array([0.0, 0.0])
+    assert claim_chi2(post, claim) > 70.0  # the map's covariance alone
+    assert claim_chi2(post, claim, (16.0, 0.0, 16.0)) < 0.5  # with the claim's own
+    # a confident liar stays far: 3 m off with a 0.5 m std
+    assert claim_chi2(post, post.mean + np.array([3.0, 0.0]), (0.25, 0.0, 0.25)) > 20.0
+    # the covariances add as matrices (off-diagonal terms included)
+    S = np.array([[0.5, 0.2], [0.2, 0.4]])
+    d = claim - post.mean
+    np.testing.assert_allclose(claim_chi2(post, claim, (0.5, 0.2, 0.4)), d @ np.linalg.solve(post.cov + S, d))
