@@ -69,9 +69,9 @@ def test_a_byzantine_robot_shifts_its_ap_estimates_as_they_leave() -> None:
             assert abs(g.channel["ap0"].d0 - h.channel["ap0"].d0 - 20.0) < 1e-2  # type: ignore[index]
 
 
-def _named(lie: str, seed: int = 3) -> dict[str, list[str]]:
+def _named(lie: str, seed: int = 3, ticks: int = 200) -> dict[str, list[str]]:
     """Who named whom in a seeded offline run of scenarios/byzantine.yaml with r4 lying."""
-    sc = load_scenario(SCENARIOS / "byzantine.yaml", [f"seed={seed}", "ticks=200", "faults.byzantine.robot=r4", lie])
+    sc = load_scenario(SCENARIOS / "byzantine.yaml", [f"seed={seed}", f"ticks={ticks}", "faults.byzantine.robot=r4", lie])
     return simulate(sc).suspects
 
 
@@ -81,11 +81,12 @@ def test_a_d0_liar_is_named_by_every_honest_robot_and_nobody_else_is() -> None:
 
 
 # 4: only the AP-claim checks can tell (its level gap is 5 dB); 10: the liar's claims are never
-# confident enough for the misfit check, only its own map's posterior tells
-@pytest.mark.parametrize("seed", [3, 4, 10])
-def test_an_ap_liar_is_named_by_every_honest_robot_and_nobody_else_is(seed: int) -> None:
-    assert _named("faults.byzantine.ap_offset_m=3.0", seed) == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"],
-                                                         "r4": []}
+# confident enough for the misfit check, only its own map's posterior tells, and since the claim's
+# own covariance (0.5-0.75 m std) counts in that test, only once its map is sharp: after tick 200
+@pytest.mark.parametrize(("seed", "ticks"), [(3, 200), (4, 200), (10, 300)])
+def test_an_ap_liar_is_named_by_every_honest_robot_and_nobody_else_is(seed: int, ticks: int) -> None:
+    assert _named("faults.byzantine.ap_offset_m=3.0", seed, ticks) == {"r0": ["r4"], "r1": ["r4"], "r2": ["r4"],
+                                                                "r3": ["r4"], "r4": []}
 
 
 def test_a_robot_withholding_its_channel_sends_none_and_is_not_named() -> None:
