@@ -712,9 +712,9 @@ class AgentCore:
                        if ap in cm.aps and (v := self._misfit(rid, ap, cm, at, eta)) is not None}
             # every claim, confident or not, with its own covariance, against the posterior its
             # own map implies
-            every = {rid: (cm, np.array([e.x, e.y]), _upper(e.cov, e.var)) for rid, (_, cm) in maps.items()
+            every = {rid: (cm, np.array([e.x, e.y]), _claim_cov(e.cov, e.var)) for rid, (_, cm) in maps.items()
                      if (e := gossip[rid].ap.get(ap)) is not None}
-            every[self.robot] = (self.own_map, np.array([f.x, f.y]), _upper(f.cov, f.var))
+            every[self.robot] = (self.own_map, np.array([f.x, f.y]), _claim_cov(f.cov, f.var))
             chi2 = {rid: v for rid, (cm, at, cov) in every.items()
                     if ap in cm.aps and (v := self._claim_chi2(rid, ap, cm, at, cov, heads[rid])) is not None}
             verdicts = [(vals, out, unit) for vals, out, unit, least in
@@ -882,7 +882,7 @@ def _same_heading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
         abs(a[1] - b[1]) <= HEADING_VAR_TOL_REL * max(a[1], b[1]) + HEADING_VAR_TOL_ABS)
 
 
-def _upper(cov: tuple[float, float, float] | None, var: float) -> tuple[float, float, float]:
+def _claim_cov(cov: tuple[float, float, float] | None, var: float) -> tuple[float, float, float]:
     """A 2x2 covariance's upper triangle; isotropic ``var`` when there is none (as on the wire)."""
     return cov if cov is not None else (var, 0.0, var)
 

@@ -157,9 +157,9 @@ def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | No
 def claim_chi2(post: Gaussian2, claim: Array, claim_cov: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> float:
     """The squared Mahalanobis distance of a claimed AP position from ``post``, under both
     covariances: the claim's own ``claim_cov`` (upper triangle) counts, since a claim that says it
-    does not know (a box-wide posterior: all 50 robots' of a 30 s run at 50 robots) agrees with
-    any map; with it left out, honest robots whose maps had passed near the AP sat 5-58 chi-square
-    from them and were named."""
+    does not know agrees with any map (at 50 robots every claim of a 30 s run is box-wide; with
+    the claim's covariance left out, honest robots whose maps had passed near the AP sat 5-58
+    chi-square from their maps' posteriors and were named)."""
     # the 2x2 inverse by hand: at 50 robots every peer's claim is judged once a second
     dx, dy = float(claim[0] - post.mean[0]), float(claim[1] - post.mean[1])
     a, b, c = (float(post.cov[0, 0]) + claim_cov[0], float(post.cov[0, 1]) + claim_cov[1],
