@@ -8,10 +8,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 # A refit's worker CPU spread over at least this many milliseconds per sample (a 100 ms refit
-# then runs every 25 samples, not every 5), so N agents fit on a small machine: the default of a
-# hand-started agent. ``swarm run``, which knows how many agents share the cores, gives each its
-# share instead (``swarm.launcher.refit_budget_ms``; 1.0 ms cost 3 robots at 30 Hz 1.39x
-# lockstep's RMSE with both residual models, RESULTS 15).
+# then runs every 25 samples, not every 5), so N agents fit on a small machine; ``swarm run``
+# lowers it to each agent's share when many agents share the machine (1.0 ms cost 3 robots at
+# 30 Hz 1.39x lockstep's RMSE with both residual models, RESULTS 15).
 REALTIME_REFIT_MS_PER_SAMPLE = 4.0
 # Peers' gossips an agent takes in per second, at most: each agent gossips every k-th tick
 # (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most

@@ -26,6 +26,7 @@ from typing import Any
 import psutil
 import zenoh
 
+from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
 from swarm.certs import NODE_IDS, issue_run, node_files
 from swarm.errors import DiskError, InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
@@ -208,16 +209,12 @@ def run_certs(sc: Scenario, out: Path) -> Path | None:
 def refit_budget_ms(sc: Scenario) -> float:
     """Each agent's refit CPU per sample when all of them share this machine: what is left of
     ``REFIT_BUSY_TARGET`` of its cores after every agent's cycle (at least ``REFIT_MIN_SHARE`` of
-    the cores), shared equally. On 2 cores: 13 ms at 3 robots and 30 Hz, 2.1 ms at 10, 0.3 ms at
-    50 robots and 10 Hz. No other cap: the estimator never refits more often than lockstep's
-    schedule, and the launcher knows how many agents share the cores (a hand-started agent does
-    not, and keeps ``REALTIME_REFIT_MS_PER_SAMPLE``). At 3 robots the 4 ms cap this replaces
-    left real time within 1.1x of lockstep in 3 of 5 seeds (mean ratio 1.12); the machine's share
-    gave 4 of 5 (1.06), the cores 54-62 % busy instead of 38-44 % (RESULTS 15, session 19)."""
+    the cores), shared equally, and never more than an agent alone would take. On 2 cores: 4 ms
+    at 3 robots and 30 Hz, 2.1 ms at 10, 0.3 ms at 50 robots and 10 Hz."""
     cores = psutil.cpu_count(logical=True) or 1
     n, rate = sc.robots.count, sc.speed / sc.dt
     left = max(REFIT_BUSY_TARGET * cores * 1e3 - n * rate * CYCLE_MS_ESTIMATE, REFIT_MIN_SHARE * cores * 1e3)
-    return left / n / rate
+    return min(REALTIME_REFIT_MS_PER_SAMPLE, left / n / rate)
 
 
 def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str,
