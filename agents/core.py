@@ -30,7 +30,7 @@ from agents.checkpoint import Checkpoint, Journal
 from agents.estimation.alignment import CELL_M, Alignment, CellMap, aligned_fix, alignment, cell_map
 from agents.estimation.ap_posterior import BASE_PRIOR, Gaussian2, arena_prior
 from agents.estimation.channel import fused_prior
-from agents.estimation.relative import FrameView, RelativeFix, locate_neighbors, rot
+from agents.estimation.relative import Cov2, FrameView, RelativeFix, locate_neighbors, rot
 from agents.estimation.trust import (
     CLAIM_MAX_VAR,
     CLAIM_MIN_JUDGED,
@@ -712,9 +712,10 @@ class AgentCore:
                        if ap in cm.aps and (v := self._misfit(rid, ap, cm, at, eta)) is not None}
             # every claim, confident or not, with its own covariance, against the posterior its
             # own map implies
-            every = {rid: (cm, np.array([e.x, e.y]), _claim_cov(e.cov, e.var)) for rid, (_, cm) in maps.items()
-                     if (e := gossip[rid].ap.get(ap)) is not None}
-            every[self.robot] = (self.own_map, np.array([f.x, f.y]), _claim_cov(f.cov, f.var))
+            every: dict[str, tuple[CellMap, np.ndarray, Cov2]] = {
+                rid: (cm, np.array([e.x, e.y]), e.cov_matrix()) for rid, (_, cm) in maps.items()
+                if (e := gossip[rid].ap.get(ap)) is not None}
+            every[self.robot] = (self.own_map, np.array([f.x, f.y]), f.cov2)
             chi2 = {rid: v for rid, (cm, at, cov) in every.items()
                     if ap in cm.aps and (v := self._claim_chi2(rid, ap, cm, at, cov, heads[rid])) is not None}
             verdicts = [(vals, out, unit) for vals, out, unit, least in
@@ -750,10 +751,8 @@ class AgentCore:
             self._map_post_bucket.left -= self.clock() - t0
         return hit[2]
 
-    def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, cov: tuple[float, float, float],
-                    heading: float) -> float | None:
-        """:func:`claim_chi2` of a claim (``cov``: its covariance's upper triangle) against the
-        posterior of its own map."""
+    def _claim_chi2(self, rid: str, ap: str, cm: CellMap, at: np.ndarray, cov: Cov2, heading: float) -> float | None:
+        """:func:`claim_chi2` of a claim (``cov``: its covariance) against the posterior of its own map."""
         post = self._map_post(rid, ap, cm, heading)
         return None if post is None else claim_chi2(post, at, cov)
 
@@ -880,11 +879,6 @@ def _same_heading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
     last bits with every reading, which would recompute every peer's fix every tick."""
     return len(a) == len(b) == 2 and abs(a[0] - b[0]) <= HEADING_TOL_RAD and (
         abs(a[1] - b[1]) <= HEADING_VAR_TOL_REL * max(a[1], b[1]) + HEADING_VAR_TOL_ABS)
-
-
-def _claim_cov(cov: tuple[float, float, float] | None, var: float) -> tuple[float, float, float]:
-    """A 2x2 covariance's upper triangle; isotropic ``var`` when there is none (as on the wire)."""
-    return cov if cov is not None else (var, 0.0, var)
 
 
 def _robot_index(rid: str) -> int:

@@ -32,12 +32,18 @@ CHI2_95_2D = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of 
 FUSE_JITTER = 1e-12  # m^2 added to each covariance's diagonal before it is inverted
 
 
+def mahalanobis2(dx: float, dy: float, xx: float, xy: float, yy: float) -> float:
+    """The squared Mahalanobis length of ``(dx, dy)`` under the covariance ``[xx, xy, yy]`` (the
+    2x2 inverse by hand: called per estimate and per peer, where numpy's call costs more)."""
+    return (yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / (xx * yy - xy * xy)
+
+
 def inside95(dx: float, dy: float, xx: float, xy: float, yy: float) -> bool:
     """Whether the error ``(dx, dy)`` lies in the 95 % ellipse of the covariance ``[xx, xy, yy]``."""
     det = xx * yy - xy * xy
     if not (det > 0 and np.isfinite(det)):
         return False
-    return bool((yy * dx * dx - 2 * xy * dx * dy + xx * dy * dy) / det <= CHI2_95_2D)
+    return bool(mahalanobis2(dx, dy, xx, xy, yy) <= CHI2_95_2D)
 
 
 def _mat2(a: Array, b: Array, c: Array, d: Array) -> Array:

@@ -26,6 +26,7 @@ import numpy as np
 
 from agents.estimation.alignment import CELL_M
 from agents.estimation.ap_posterior import BASE_PRIOR, Array, Gaussian2, PriorBox
+from agents.estimation.relative import Cov2, mahalanobis2
 
 CLAIM_MAX_VAR = 0.5**2  # m^2 per axis: only a confident AP claim is judged against its own map
 MIN_DISTANCE_M = 0.1  # the log-distance law is clipped here (as the estimator's mean)
@@ -154,17 +155,16 @@ def map_posterior(P: Array, m: Array, n: Array, box: PriorBox) -> Gaussian2 | No
     return Gaussian2(mean, 0.5 * (cov + cov.T))
 
 
-def claim_chi2(post: Gaussian2, claim: Array, claim_cov: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> float:
+def claim_chi2(post: Gaussian2, claim: Array, claim_cov: Cov2 = ((0.0, 0.0), (0.0, 0.0))) -> float:
     """The squared Mahalanobis distance of a claimed AP position from ``post``, under both
-    covariances: the claim's own ``claim_cov`` (upper triangle) counts, since a claim that says it
+    covariances: the claim's own ``claim_cov`` (2x2) counts, since a claim that says it
     does not know agrees with any map (at 50 robots every claim of a 30 s run is box-wide; with
     the claim's covariance left out, honest robots whose maps had passed near the AP sat 5-58
     chi-square from their maps' posteriors and were named)."""
-    # the 2x2 inverse by hand: at 50 robots every peer's claim is judged once a second
-    dx, dy = float(claim[0] - post.mean[0]), float(claim[1] - post.mean[1])
-    a, b, c = (float(post.cov[0, 0]) + claim_cov[0], float(post.cov[0, 1]) + claim_cov[1],
-               float(post.cov[1, 1]) + claim_cov[2])
-    return (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / (a * c - b * b)
+    # plain floats: at 50 robots every peer's claim is judged once a second
+    return mahalanobis2(float(claim[0] - post.mean[0]), float(claim[1] - post.mean[1]),
+                        float(post.cov[0, 0]) + float(claim_cov[0][0]), float(post.cov[0, 1]) + float(claim_cov[0][1]),
+                        float(post.cov[1, 1]) + float(claim_cov[1][1]))
 
 
 def claim_outliers(chi2: dict[str, float]) -> dict[str, float]:

@@ -102,10 +102,10 @@ def test_a_claim_that_says_it_does_not_know_agrees_with_any_map() -> None:
     post = Gaussian2(np.array([-2.5, 0.7]), np.diag([0.09, 0.09]))
     claim = np.array([0.0, 0.0])
     assert claim_chi2(post, claim) > 70.0  # the map's covariance alone
-    assert claim_chi2(post, claim, (16.0, 0.0, 16.0)) < 0.5  # with the claim's own
+    assert claim_chi2(post, claim, ((16.0, 0.0), (0.0, 16.0))) < 0.5  # with the claim's own
     # a confident liar stays far: 3 m off with a 0.5 m std
-    assert claim_chi2(post, post.mean + np.array([3.0, 0.0]), (0.25, 0.0, 0.25)) > 20.0
+    assert claim_chi2(post, post.mean + np.array([3.0, 0.0]), ((0.25, 0.0), (0.0, 0.25))) > 20.0
     # the covariances add as matrices (off-diagonal terms included)
     S = np.array([[0.5, 0.2], [0.2, 0.4]])
     d = claim - post.mean
-    np.testing.assert_allclose(claim_chi2(post, claim, (0.5, 0.2, 0.4)), d @ np.linalg.solve(post.cov + S, d))
+    np.testing.assert_allclose(claim_chi2(post, claim, S), d @ np.linalg.solve(post.cov + S, d))
