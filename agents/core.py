@@ -164,6 +164,7 @@ class AgentCore:
                                         seed=scenario.seed * 1000 + self.index, background=background,
                                         deterministic=self.lockstep)
         self.estimator.channel_prior = self._channel_prior
+        self.estimator.swarm_room = self._swarm_room
         if refit_budget_ms is not None:
             self.estimator.refit_budget_ms = refit_budget_ms
         self.motion_rng = np.random.default_rng([scenario.seed, 2, self.index])
@@ -357,11 +358,14 @@ class AgentCore:
         # a Gaussian summary of the channel is honest only once the AP is roughly located:
         # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian (the model's
         # own posterior says so: the discrepancy widens where c is, not what d0 and eta are given c)
+        room = self.estimator.room_field(ap)
         if f.posterior is not None and f.posterior.model_var < CHANNEL_SHARE_MAX_VAR:
             own = f.posterior.own_beta
             info = np.linalg.inv(own.cov)
             channel = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),
-                                     info=_psd_round((info[0, 0], info[0, 1], info[1, 1])))
+                                     info=_psd_round((info[0, 0], info[0, 1], info[1, 1])), room=room)
+        elif room:  # the verdict alone: a robot whose field is a building's says so before it locates the AP
+            channel = ChannelSummary(room=True)
         self._wire_cache[ap] = (f, est, channel)
         return est, channel
 
@@ -371,8 +375,9 @@ class AgentCore:
         peers = {}
         for rid in sorted(self.peers):
             g = self.peers[rid].latest
-            if g is not None and g.channel and ap in g.channel:
+            if g is not None and g.channel and ap in g.channel and g.channel[ap].located:
                 c = g.channel[ap]
+                assert c.d0 is not None and c.eta is not None and c.info is not None  # located
                 summary = Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info))))
                 if (level := self._own_map_level(rid, g, ap, c.eta)) is not None \
                         and level_contradicts(level, c.d0, float(summary.cov[0, 0])):
@@ -382,6 +387,16 @@ class AgentCore:
         # no consensus screen: on ble-tracks honest summaries sit 16-31 chi-square from the
         # others' (real radio), and leaving them out cost the honest swarm 14 % relative RMSE
         return fused_prior(list(peers.values())) if peers else BASE_PRIOR
+
+    def _swarm_room(self, ap: str) -> bool:
+        """Whether most of the swarm's robots that have fitted ``ap`` (this one counted with the
+        rest) say its field is a room-scale one, while this one's own fit does not (room-scale
+        discrepancy). A robot that keeps to one room fits its walls as a fine-scale field; its peers
+        in other rooms see them. Suspects' votes do not count."""
+        voters = [g for rid, p in self.peers.items() if rid not in self.trust.suspects
+                  and (g := p.latest) is not None and ap in g.ap]
+        votes = sum(1 for g in voters if g.channel and ap in g.channel and g.channel[ap].room)
+        return 2 * votes > len(voters) + 1
 
     def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:
         """The d0 peer ``rid``'s own map implies at its own claim for ``ap`` (None: no map or claim),

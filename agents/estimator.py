@@ -128,7 +128,8 @@ class BayesFit:
 def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, starts: tuple[Hyper, ...],
               prior: Gaussian2, box: PriorBox, grid: int, levels: int, c_hat: Array | None,
               rng: np.random.Generator, max_fit_samples: int | None, refit_hyper: bool = True,
-              spreads: tuple[Array | None, ...] = (), weights: tuple[float, ...] | None = None) -> BayesFit:
+              spreads: tuple[Array | None, ...] = (), weights: tuple[float, ...] | None = None,
+              swarm_room: bool = False) -> BayesFit:
     """Alternate: the AP posterior for fixed kernel hyperparameters, then the hyperparameters by
     the marginal likelihood with the log-distance basis marginalised at the posterior's mode
     (GPML Eq. 2.43; the mode, not the mean: a wide posterior's mean sits mid-box, where the
@@ -141,10 +142,11 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     (:func:`smooth_weights`); without a hyperparameter refit the previous ``weights`` and the
     ``starts`` are kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed
     with its hyperparameters, else the previous one in ``spreads`` is kept, and added to its
-    posterior. The models' room-scale discrepancy counts only where :func:`room_scale_field`.
+    posterior. The models' room-scale discrepancy counts only where :func:`room_scale_field`, or
+    where the swarm says so (``swarm_room``: most robots' own fits at this AP are room-scale fields).
     Pure: safe in a worker thread."""
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
-    if not room_scale_field(models, starts):
+    if not (swarm_room or room_scale_field(models, starts)):
         models = tuple(replace(m, discrepancy_std_db=0.0) for m in models)
     k = len(models)
     posts: list[ApPosterior | None] = [None] * k
@@ -389,6 +391,8 @@ class RobotEstimator:
         # set by the caller: the fused channel prior of an AP (asked for only when a refit job
         # starts) and the heading of the own frame in the common reference (orients the prior box)
         self.channel_prior: Callable[[str], Gaussian2] = lambda ap: BASE_PRIOR
+        # set by the caller: whether the swarm's verdicts say ``ap``'s field is a building's
+        self.swarm_room: Callable[[str], bool] = lambda ap: False
         self.frame_heading = 0.0
 
     @property
@@ -475,6 +479,12 @@ class RobotEstimator:
         """The kernel hyperparameters in use per AP (bayes), for the checkpoint."""
         return {ap: fit.hyper for ap, fit in self.bayes.items()}
 
+    def room_field(self, ap: str) -> bool:
+        """This robot's own verdict at ``ap``: its latest RBF fit is a room-scale field
+        (:func:`room_scale_field`), what it tells its peers."""
+        fit = self.bayes.get(ap)
+        return fit is not None and room_scale_field(self.cfg.residuals, fit.hypers)
+
     @property
     def models(self) -> dict[str, int]:
         """The residual model in use per AP (bayes: an index into ``cfg.residuals``)."""
@@ -506,7 +516,8 @@ class RobotEstimator:
                                self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
                                self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n),
-                               prev.spreads if prev else (), prev.weights if prev else None)
+                               prev.spreads if prev else (), prev.weights if prev else None,
+                               self.swarm_room(ap))
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 

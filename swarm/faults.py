@@ -71,7 +71,7 @@ def tampered(b: Byzantine, g: Gossip) -> Gossip:
         return g
     ap = {a: replace(e, x=round(e.x + b.ap_offset_m, 4)) for a, e in g.ap.items()}
     channel = None if g.channel is None or b.withhold_channel else {
-        a: replace(c, d0=round(c.d0 + b.d0_offset_db, 3)) for a, c in g.channel.items()}
+        a: replace(c, d0=round(c.d0 + b.d0_offset_db, 3)) if c.d0 is not None else c for a, c in g.channel.items()}
     return replace(g, ap=ap, channel=channel)
 
 

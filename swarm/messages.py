@@ -76,19 +76,38 @@ class ApEstimate(_Msg, frozen=True, forbid_unknown_fields=True):
         return sym2(self.cov if self.cov is not None else (self.var, 0.0, self.var))
 
 
-class ChannelSummary(_Msg, frozen=True, forbid_unknown_fields=True):
-    """One robot's own evidence about an AP's channel weights (cooperative calibration): its
-    posterior of ``(d0, eta)`` from its own samples under the common base prior, as a mean and an
-    information matrix (upper triangle)."""
+class ChannelSummary(_Msg, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
+    """One robot's own evidence about an AP's channel (cooperative calibration): its posterior of
+    the weights ``(d0, eta)`` from its own samples under the common base prior, as a mean and an
+    information matrix (upper triangle), once it has located the AP; and ``room``: whether its own
+    residual fit shows a room-scale field there (a building's walls: the swarm's evidence for the
+    room-scale discrepancy). Either all of ``d0``, ``eta``, ``info`` or none (then ``room`` is true)."""
 
-    d0: Finite
-    eta: Finite
-    info: tuple[Finite, Finite, Finite]
+    d0: Finite | None = None
+    eta: Finite | None = None
+    info: tuple[Finite, Finite, Finite] | None = None
+    room: bool = False
 
     def __post_init__(self) -> None:
-        _check_psd(*self.info, "info")
-        if self.info[0] <= 0 or self.info[2] <= 0:
-            raise ValueError(f"info: expected positive definite, got {list(self.info)}")
+        _check_channel(self.d0, self.eta, self.info, self.room)
+
+    @property
+    def located(self) -> bool:
+        """Whether it carries the ``(d0, eta)`` evidence (else only the room verdict)."""
+        return self.info is not None
+
+
+def _check_channel(d0: float | None, eta: float | None, info: tuple[float, float, float] | None,
+                   room: bool) -> None:
+    given = [k for k, v in (("d0", d0), ("eta", eta), ("info", info)) if v is not None]
+    if given and len(given) < 3:
+        raise ValueError(f"channel: expected all of d0, eta, info or none, got only {given}")
+    if not given and not room:
+        raise ValueError("channel: expected d0, eta and info, or room: true, got neither")
+    if info is not None:
+        _check_psd(*info, "info")
+        if info[0] <= 0 or info[2] <= 0:
+            raise ValueError(f"info: expected positive definite, got {list(info)}")
 
 
 class Versioned(_Msg, frozen=True, forbid_unknown_fields=True):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from agents import estimator
+from agents.core import AgentCore
 from agents.estimation.ap_posterior import BASE_PRIOR, PriorBox, log_distance
 from agents.estimation.gp import Hyper, HyperPrior, LogNormal
 from agents.estimation.kernels import kernel
@@ -115,6 +116,25 @@ def test_the_room_scale_discrepancy_widens_the_ap_posterior_only_where_it_is_giv
     assert np.array_equal(again.cov, plain.cov) and np.array_equal(again.mean, plain.mean)
 
 
+def test_the_swarm_verdict_opens_the_room_scale_discrepancy_where_the_own_fit_does_not() -> None:
+    """Iid readings: the robot's own RBF start is millimetres (no building), so its fit has no
+    discrepancy; told by the swarm that the field is a building's, the same fit has it, wider."""
+    rng = np.random.default_rng(6)
+    X = np.cumsum(rng.normal(0.0, 0.1, (SAMPLES, 2)), axis=0)
+    y = D0 + ETA * log_distance(np.array([[1.5, 0.5]]), X)[0] + rng.normal(0.0, MULTIPATH_STD, SAMPLES)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    iid = (Hyper(4.0, 0.004, 4.0), Hyper(4.0, 1.0, 4.0))
+    assert not room_scale_field(AUTO_MODELS, iid)
+
+    def fit(swarm_room: bool) -> estimator.BayesFit:
+        return fit_bayes(AUTO_MODELS, X, y, np.ones(SAMPLES), iid, BASE_PRIOR, box, 30, 4, np.zeros(2),
+                         np.random.default_rng(0), None, refit_hyper=False, weights=(1.0, 0.0),
+                         swarm_room=swarm_room)
+
+    alone, told = fit(False), fit(True)
+    assert np.linalg.det(told.posterior.cov) > 1.2 * np.linalg.det(alone.posterior.cov)
+
+
 def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_few_decibels() -> None:
     """The iid fading of the paper's simulator fits millimetres, a path loss the basis missed a
     box-long field, a rendezvous robot standing still in iid fading 1.0-1.3 dB over 0.1 m: none
@@ -129,8 +149,8 @@ def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_few_decibels() -> 
     assert not room_scale_field((matern,), (Hyper(4.0, 0.3, 4.0),))
 
 
-def _multiroom_coverage(tmp_path: Path, name: str) -> tuple[float, float]:
-    sc = load_scenario(SCENARIOS / "multiroom.yaml", ["seed=4", "ticks=300"])
+def _multiroom_coverage(tmp_path: Path, name: str, seed: int = 4) -> tuple[float, float]:
+    sc = load_scenario(SCENARIOS / "multiroom.yaml", [f"seed={seed}", "ticks=300"])
     summary = run_folder(sc, tmp_path / name)
     return float(summary["ap_coverage95"]), float(summary["rel_coverage95"])
 
@@ -145,3 +165,15 @@ def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, mo
     ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
     assert rel >= 0.85 > rel_none + 0.05
     assert ap > ap_none + 0.03
+
+
+@pytest.mark.timeout(300)
+def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """multiroom seed 6 (300 ticks): one robot's own fits keep saying "no building" while both
+    peers' say "building"; with their verdict its AP / relative coverage is 0.57 / 0.61 here,
+    without it 0.48 / 0.47."""
+    ap, rel = _multiroom_coverage(tmp_path, "votes", seed=6)
+    monkeypatch.setattr(AgentCore, "_swarm_room", lambda self, ap: False)
+    ap_alone, rel_alone = _multiroom_coverage(tmp_path, "alone", seed=6)
+    assert ap > ap_alone + 0.05 and rel > rel_alone + 0.1

@@ -32,6 +32,28 @@ def test_a_fresh_seq_on_an_older_tick_is_a_replay_refused_and_named() -> None:
     core.close()
 
 
+def _voter(robot: str, tick: int, room: bool | None, seq: int | None = None) -> Gossip:
+    channel = None if room is None else {"ap0": ChannelSummary(room=True) if room else
+                                         ChannelSummary(d0=-20.0, eta=3.0, info=(1.0, 0.0, 10.0))}
+    return Gossip(v=1, robot=robot, seq=tick if seq is None else seq, tick=tick,
+                  ap={"ap0": ApEstimate(x=1.0, y=2.0, var=0.1)},
+                  pose=Pose(x=0.0, y=0.0, theta=0.0), frame_heading=0.0, channel=channel)
+
+
+def test_the_room_scale_verdict_is_the_swarms_majority_and_a_suspect_has_no_vote() -> None:
+    """Five robots: r0 and its four peers make five, so three peers saying "building" are a majority,
+    two are not; a peer without a channel entry has voted "no"."""
+    core = AgentCore("r0", load_scenario(SCENARIOS / "byzantine.yaml"))
+    for rid, room in (("r1", True), ("r2", True), ("r3", None), ("r4", False)):
+        core.on_gossip(_voter(rid, 10, room))
+    assert not core._swarm_room("ap0")
+    core.on_gossip(_voter("r4", 11, True))
+    assert core._swarm_room("ap0")
+    assert not core.on_gossip(_voter("r4", 5, True, seq=12))  # a replay: r4 is a suspect now ...
+    assert core.trust.suspects == {"r4": "replay"} and not core._swarm_room("ap0")  # ... without a vote
+    core.close()
+
+
 def _run_liar(sets: list[str], ticks: int) -> list[list[Gossip]]:
     sc = load_scenario(SCENARIOS / "byzantine.yaml", sets)
     core = AgentCore("r4", sc)

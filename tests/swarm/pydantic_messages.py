@@ -13,7 +13,15 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    model_serializer,
+    model_validator,
+)
 
 from swarm.errors import MessageError
 
@@ -76,20 +84,31 @@ class ApEstimate(_Msg):
 
 
 class ChannelSummary(_Msg):
-    """One robot's own evidence about an AP's channel weights (cooperative calibration): its
-    posterior of ``(d0, eta)`` from its own samples under the common base prior, as a mean and an
-    information matrix (upper triangle)."""
+    """One robot's own evidence about an AP's channel: ``(d0, eta)`` as a mean and an information
+    matrix (all three or none) and the room-scale verdict ``room``."""
 
-    d0: Finite
-    eta: Finite
-    info: tuple[Finite, Finite, Finite]
+    d0: Finite | None = None
+    eta: Finite | None = None
+    info: tuple[Finite, Finite, Finite] | None = None
+    room: bool = False
 
     @model_validator(mode="after")
     def _pd(self) -> ChannelSummary:
-        _check_psd(*self.info, "info")
-        if self.info[0] <= 0 or self.info[2] <= 0:
-            raise ValueError(f"info: expected positive definite, got {list(self.info)}")
+        given = [k for k in ("d0", "eta", "info") if getattr(self, k) is not None]
+        if given and len(given) < 3:
+            raise ValueError(f"channel: expected all of d0, eta, info or none, got only {given}")
+        if not given and not self.room:
+            raise ValueError("channel: expected d0, eta and info, or room: true, got neither")
+        if self.info is not None:
+            _check_psd(*self.info, "info")
+            if self.info[0] <= 0 or self.info[2] <= 0:
+                raise ValueError(f"info: expected positive definite, got {list(self.info)}")
         return self
+
+    @model_serializer(mode="wrap")
+    def _omit_defaults(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
+        # the msgspec struct leaves its defaults out of the wire form (omit_defaults)
+        return {k: v for k, v in handler(self).items() if v != type(self).model_fields[k].default}
 
 
 class Versioned(_Msg):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import msgspec
 import pytest
 
 from swarm.errors import MessageError
@@ -91,6 +92,21 @@ def test_gossip_payload_under_300_bytes() -> None:
                pose=Pose(x=-1.2345, y=0.5432, theta=-3.14159), frame_heading=-2.71828,
                channel={"ap0": ChannelSummary(d0=-21.123, eta=3.0123, info=(0.01234, -0.3321, 12.34))})
     assert len(encode(g)) <= 300
+    c = g.channel["ap0"]  # type: ignore[index]  # built above
+    roomy = msgspec.structs.replace(g, channel={"ap0": msgspec.structs.replace(c, room=True)})
+    assert len(encode(roomy)) - len(encode(g)) == len(',"room":true')  # a building's verdict
+
+
+def test_a_channel_entry_is_the_evidence_the_room_verdict_or_both() -> None:
+    """``room`` alone is a verdict before the AP is located; ``d0``, ``eta``, ``info`` come
+    together; an entry saying nothing is refused; ``room: false`` stays off the wire."""
+    assert encode(ChannelSummary(room=True)) == b'{"room":true}'
+    assert decode(b'{"room":true}', ChannelSummary) == ChannelSummary(room=True)
+    full = ChannelSummary(d0=-20.0, eta=3.0, info=(1.0, 0.0, 1.0))
+    assert b"room" not in encode(full) and decode(encode(full), ChannelSummary) == full
+    for bad in ({}, {"room": False}, {"d0": -20.0, "room": True}, {"d0": -20.0, "eta": 3.0, "info": None}):
+        with pytest.raises(MessageError, match="channel"):
+            decode(json.dumps(bad), ChannelSummary)
 
 
 def test_covariance_must_be_psd() -> None:
