@@ -389,10 +389,10 @@ class AgentCore:
         return fused_prior(list(peers.values())) if peers else BASE_PRIOR
 
     def _swarm_room(self, ap: str) -> bool:
-        """Whether most of the swarm's robots that have fitted ``ap`` (this one counted with the
-        rest) say its field is a room-scale one, while this one's own fit does not (room-scale
-        discrepancy). A robot that keeps to one room fits its walls as a fine-scale field; its peers
-        in other rooms see them. Suspects' votes do not count."""
+        """Whether more than half of the swarm's robots that have fitted ``ap`` say its field is a
+        room-scale one, this one counted as a "no" (it is asked only where its own fit says no):
+        a robot that keeps to one room fits its walls as a fine-scale field, its peers in other
+        rooms see them (room-scale discrepancy). Suspects have no vote."""
         voters = [g for rid, p in self.peers.items() if rid not in self.trust.suspects
                   and (g := p.latest) is not None and ap in g.ap]
         votes = sum(1 for g in voters if g.channel and ap in g.channel and g.channel[ap].room)
