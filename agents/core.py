@@ -358,7 +358,7 @@ class AgentCore:
         # a Gaussian summary of the channel is honest only once the AP is roughly located:
         # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian (the model's
         # own posterior says so: the discrepancy widens where c is, not what d0 and eta are given c)
-        room = self.estimator.room_field(ap)
+        room = self.estimator.room_verdict(ap) is True
         if f.posterior is not None and f.posterior.model_var < CHANNEL_SHARE_MAX_VAR:
             own = f.posterior.own_beta
             info = np.linalg.inv(own.cov)
@@ -389,14 +389,17 @@ class AgentCore:
         return fused_prior(list(peers.values())) if peers else BASE_PRIOR
 
     def _swarm_room(self, ap: str) -> bool:
-        """Whether more than half of the swarm's robots that have fitted ``ap`` say its field is a
-        room-scale one, this one counted as a "no" (it is asked only where its own fit says no):
-        a robot that keeps to one room fits its walls as a fine-scale field, its peers in other
-        rooms see them (room-scale discrepancy). Suspects have no vote."""
+        """Whether at least half of the robots with a verdict on ``ap``'s field say it is a
+        room-scale one (room-scale discrepancy; asked only where this robot's own fit says no or
+        cannot tell). The verdicts: every peer that has fitted the AP ("building" if it says so,
+        else "no") and this robot when its own fit has no field of room length ("no"). A robot that
+        keeps to one room fits its walls as a weak fine-scale field and cannot tell; its peers in
+        other rooms see them. Suspects have no vote; nobody saying "building" is a "no"."""
         voters = [g for rid, p in self.peers.items() if rid not in self.trust.suspects
                   and (g := p.latest) is not None and ap in g.ap]
         votes = sum(1 for g in voters if g.channel and ap in g.channel and g.channel[ap].room)
-        return 2 * votes > len(voters) + 1
+        counted = len(voters) + (self.estimator.room_verdict(ap) is False)
+        return votes > 0 and 2 * votes >= counted
 
     def _own_map_level(self, rid: str, g: Gossip, ap: str, eta: float) -> float | None:
         """The d0 peer ``rid``'s own map implies at its own claim for ``ap`` (None: no map or claim),

@@ -181,9 +181,20 @@ def room_scale_field(models: tuple[ResidualModel, ...], hypers: tuple[Hyper, ...
     """Whether the RBF candidate's latest fit (``hypers``: the previous refit's, the defaults
     before the first) is a field of ROOM_FIELD_MIN_STD_DB or more over ROOM_FIELD_LENGTH_M: the
     evidence of a building the room-scale discrepancy waits for. False without an RBF candidate."""
+    return room_verdict(models, hypers) is True
+
+
+def room_verdict(models: tuple[ResidualModel, ...], hypers: tuple[Hyper, ...]) -> bool | None:
+    """The RBF candidate's fit as a verdict on a building: True a room-scale field
+    (:func:`room_scale_field`); False no field of room length (the paper's iid fading fits
+    millimetres); None a field of room length too weak to call, which is what a robot keeping to
+    one room fits its walls as and also what one standing still in iid fading fits (0.8-1.4 dB
+    over 7-18 cm). False without an RBF candidate."""
     lo, hi = ROOM_FIELD_LENGTH_M
-    return any(m.kind == "rbf" and lo < h.length < hi and h.signal_var >= ROOM_FIELD_MIN_STD_DB**2
-               for m, h in zip(models, hypers, strict=True))
+    rbf = [h for m, h in zip(models, hypers, strict=True) if m.kind == "rbf"]
+    if any(lo < h.length < hi and h.signal_var >= ROOM_FIELD_MIN_STD_DB**2 for h in rbf):
+        return True
+    return None if any(lo < h.length < hi for h in rbf) else False
 
 
 def score_weights(scores: tuple[Array, ...]) -> tuple[float, ...]:
@@ -479,11 +490,11 @@ class RobotEstimator:
         """The kernel hyperparameters in use per AP (bayes), for the checkpoint."""
         return {ap: fit.hyper for ap, fit in self.bayes.items()}
 
-    def room_field(self, ap: str) -> bool:
-        """This robot's own verdict at ``ap``: its latest RBF fit is a room-scale field
-        (:func:`room_scale_field`), what it tells its peers."""
+    def room_verdict(self, ap: str) -> bool | None:
+        """This robot's own verdict on a building at ``ap`` from its latest fit (:func:`room_verdict`;
+        None before the first): True is what it tells its peers."""
         fit = self.bayes.get(ap)
-        return fit is not None and room_scale_field(self.cfg.residuals, fit.hypers)
+        return None if fit is None else room_verdict(self.cfg.residuals, fit.hypers)
 
     @property
     def models(self) -> dict[str, int]:

@@ -23,6 +23,7 @@ from agents.estimator import (
     ResidualModel,
     fit_bayes,
     room_scale_field,
+    room_verdict,
     score_weights,
     smooth_weights,
 )
@@ -147,6 +148,14 @@ def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_few_decibels() -> 
     assert field(0.3, 2.0) and field(2.0, 1.6)
     assert not field(0.004, 2.0) and not field(20.0, 2.0) and not field(0.1, 1.3)
     assert not room_scale_field((matern,), (Hyper(4.0, 0.3, 4.0),))
+
+    def verdict(length: float, std: float) -> bool | None:
+        return room_verdict((rbf, matern), (Hyper(std**2, length, 4.0), Hyper(4.0, 1.0, 4.0)))
+
+    # a weak field of room length cannot tell a robot in one room from one standing still
+    assert verdict(0.3, 2.0) is True and verdict(0.1, 1.3) is None and verdict(0.15, 0.9) is None
+    assert verdict(0.004, 2.0) is False and verdict(20.0, 2.0) is False
+    assert room_verdict((matern,), (Hyper(4.0, 0.3, 4.0),)) is False
 
 
 def _multiroom_coverage(tmp_path: Path, name: str, seed: int = 4) -> tuple[float, float]:

@@ -40,15 +40,20 @@ def _voter(robot: str, tick: int, room: bool | None, seq: int | None = None) -> 
                   pose=Pose(x=0.0, y=0.0, theta=0.0), frame_heading=0.0, channel=channel)
 
 
-def test_the_room_scale_verdict_is_the_swarms_majority_and_a_suspect_has_no_vote() -> None:
-    """Five robots: r0 and its four peers make five, so three peers saying "building" are a majority,
-    two are not; a peer without a channel entry has voted "no"."""
+def test_the_room_scale_verdict_is_half_the_swarm_and_a_suspect_has_no_vote() -> None:
+    """Five robots. r0 has no fit of its own (no verdict): two of its four peers saying "building"
+    are half, one is not; with a clear "no" of its own r0 makes five verdicts, and two are not
+    enough. A peer without a channel entry has said "no"; nobody at all is a "no"."""
     core = AgentCore("r0", load_scenario(SCENARIOS / "byzantine.yaml"))
-    for rid, room in (("r1", True), ("r2", True), ("r3", None), ("r4", False)):
+    assert not core._swarm_room("ap0")  # no peer yet
+    for rid, room in (("r1", True), ("r2", False), ("r3", None), ("r4", False)):
         core.on_gossip(_voter(rid, 10, room))
     assert not core._swarm_room("ap0")
     core.on_gossip(_voter("r4", 11, True))
     assert core._swarm_room("ap0")
+    core.estimator.room_verdict = lambda ap: False  # type: ignore[method-assign]  # its own fit: iid
+    assert not core._swarm_room("ap0")
+    del core.estimator.room_verdict  # its own fit cannot tell again
     assert not core.on_gossip(_voter("r4", 5, True, seq=12))  # a replay: r4 is a suspect now ...
     assert core.trust.suspects == {"r4": "replay"} and not core._swarm_room("ap0")  # ... without a vote
     core.close()
