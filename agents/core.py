@@ -375,8 +375,7 @@ class AgentCore:
         peers = {}
         for rid in sorted(self.peers):
             g = self.peers[rid].latest
-            if g is not None and g.channel and ap in g.channel and g.channel[ap].located:
-                c = g.channel[ap]
+            if g is not None and g.channel and (c := g.channel.get(ap)) is not None and c.located:
                 assert c.d0 is not None and c.eta is not None and c.info is not None  # located
                 summary = Gaussian2(np.array([c.d0, c.eta]), np.linalg.inv(np.array(sym2(c.info))))
                 if (level := self._own_map_level(rid, g, ap, c.eta)) is not None \
@@ -390,11 +389,12 @@ class AgentCore:
 
     def _swarm_room(self, ap: str) -> bool:
         """Whether at least half of the robots with a verdict on ``ap``'s field say it is a
-        room-scale one (room-scale discrepancy; asked only where this robot's own fit says no or
-        cannot tell). The verdicts: every peer that has fitted the AP ("building" if it says so,
-        else "no") and this robot when its own fit has no field of room length ("no"). A robot that
-        keeps to one room fits its walls as a weak fine-scale field and cannot tell; its peers in
-        other rooms see them. Suspects have no vote; nobody saying "building" is a "no"."""
+        room-scale one (room-scale discrepancy; it matters only where this robot's own fit says no
+        or cannot tell, since its own "building" opens the term anyway). The verdicts: every peer
+        that has fitted the AP ("building" if it says so, else "no") and this robot when its own
+        fit has no field of room length ("no"). A robot that keeps to one room fits its walls as a
+        weak fine-scale field and cannot tell; its peers in other rooms see them. Suspects have no
+        vote; nobody saying "building" is a "no"."""
         voters = [g for rid, p in self.peers.items() if rid not in self.trust.suspects
                   and (g := p.latest) is not None and ap in g.ap]
         votes = sum(1 for g in voters if g.channel and ap in g.channel and g.channel[ap].room)

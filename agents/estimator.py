@@ -143,7 +143,8 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     ``starts`` are kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed
     with its hyperparameters, else the previous one in ``spreads`` is kept, and added to its
     posterior. The models' room-scale discrepancy counts only where :func:`room_scale_field`, or
-    where the swarm says so (``swarm_room``: most robots' own fits at this AP are room-scale fields).
+    where the swarm says so (``swarm_room``: at least half of the robots' verdicts at this AP, see
+    ``AgentCore._swarm_room``).
     Pure: safe in a worker thread."""
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
     if not (swarm_room or room_scale_field(models, starts)):
