@@ -43,7 +43,7 @@ from agents.estimation.gp import (
 from agents.estimation.hgp import SourceEstimate, hgp_search
 from agents.estimation.kernels import KernelName, kernel
 from agents.estimation.samples import SampleSet
-from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
+from agents.realtime import REALTIME_HYPER_GROWTH, REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
 from swarm.messages import sym2
 from swarm.scenario import DEFAULT_RESOLUTIONS, AgentConfig, Arena, HyperPriorConfig, LogNormalConfig
 
@@ -364,6 +364,7 @@ NOT_READY = ApFix(False)
 class _Job:
     start_n: int
     future: Future[tuple[object, float]]  # (the job's result, its CPU ms): see _timed
+    hyper: bool = True  # whether it refits the kernel hyperparameters too
 
 
 class RobotEstimator:
@@ -394,7 +395,12 @@ class RobotEstimator:
                       if background else None)
         self._jobs: dict[str, _Job] = {}
         self._next_start: dict[str, int] = {}  # real time: the sample a next refit may start at
+        self._spent_ms: dict[str, float] = {}  # real time: each AP's applied jobs' worker CPU
         self._hyper_n: dict[str, int] = {}  # the sample of each AP's last hyperparameter refit
+        # real time, per AP: the last hyperparameter refit's worker CPU, and the posterior
+        # updates' since (ms): see REALTIME_HYPER_GROWTH
+        self._hyper_cpu: dict[str, float] = {}
+        self._post_cpu: dict[str, float] = {}
         self.refit_cpu_ms: list[float] = []  # worker CPU of every applied refit
         self._fixes: dict[str, ApFix] = {}
         self.refit_budget_ms = REALTIME_REFIT_MS_PER_SAMPLE
@@ -520,35 +526,60 @@ class RobotEstimator:
         return arena_prior(np.array(self.cfg.box_half), self.frame_heading,
                            np.vstack([np.zeros((1, 2)), *(ss.X for ss in self.sample_sets.values())]))
 
-    def _job(self, ap: str, gp: GaussianProcess, n: int) -> tuple[object, tuple[object, ...]]:
+    def _job(self, ap: str, gp: GaussianProcess, n: int, hyper: bool) -> tuple[object, tuple[object, ...]]:
         if self.is_bayes:
             prev = self.bayes.get(ap)
             ss = self.sample_sets[ap]
             return fit_bayes, (self.cfg.residuals, ss.X.copy(), ss.y.copy(), ss.w.copy(), self._starts(ap, gp),
                                self.channel_prior(ap), self._box(), self.cfg.grid,
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
-                               self._rng(ap, n), self.cfg.max_fit_samples, self._hyper_due(ap, n),
+                               self._rng(ap, n), self.cfg.max_fit_samples, hyper,
                                prev.spreads if prev else (), prev.weights if prev else None,
                                self.swarm_room(ap))
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 
     def _hyper_due(self, ap: str, n: int) -> bool:
-        """Whether the job started at sample ``n`` refits the kernel hyperparameters too."""
-        if n - self._hyper_n.get(ap, -self.cfg.retrain_every) < self.cfg.retrain_every:
-            return False
-        self._hyper_n[ap] = n
-        return True
+        """Whether the job started at sample ``n`` refits the kernel hyperparameters too: every
+        ``retrain_every`` samples in lockstep; in real time see REALTIME_HYPER_GROWTH."""
+        last = self._hyper_n.get(ap)
+        if last is None:
+            due = True
+        elif self.deterministic:
+            due = n - last >= self.cfg.retrain_every
+        else:
+            due = (n - last >= self.cfg.retrain_every and n >= REALTIME_HYPER_GROWTH * last
+                   and self._post_cpu.get(ap, 0.0) >= self._hyper_cpu.get(ap, 0.0))
+        if due:
+            self._hyper_n[ap] = n
+        return due
 
-    def _apply(self, ap: str, timed: tuple[object, float]) -> None:
-        result, cpu_ms = timed
+    def _apply(self, ap: str, job: _Job) -> None:
+        result, cpu_ms = job.future.result()  # waits if the worker is late: deterministic
         self.refit_cpu_ms.append(cpu_ms)
+        if job.hyper:
+            self._hyper_cpu[ap], self._post_cpu[ap] = cpu_ms, 0.0
+        else:
+            self._post_cpu[ap] = self._post_cpu.get(ap, 0.0) + cpu_ms
         if isinstance(result, BayesFit):
             self.bayes[ap] = result
         else:
             assert isinstance(result, tuple)  # fit_model's (hyper, mean function)
             self.gps[ap].apply(*result)
         self.refits += 1
+
+    def _budgeted_start(self, ap: str, job: _Job, every: int) -> int:
+        """Real time: the first sample at which the AP's refits, the next one costing what the
+        last did, have spent no more than ``refit_budget_ms`` per sample so far (no borrowing
+        against samples to come: a run's last refit is paid for inside the run), and at least
+        ``every`` samples after the last job's start."""
+        cost = self.refit_cpu_ms[-1]
+        self._spent_ms[ap] = spent = self._spent_ms.get(ap, 0.0) + cost
+        first = max(job.start_n + every, math.ceil((spent + cost) / self.refit_budget_ms))
+        # agents that started together would refit together and load the machine in bursts:
+        # each waits a further seed-dependent part of the spacing, so their refits drift apart
+        spacing = max(every, math.ceil(cost / self.refit_budget_ms))
+        return first + self._seed % spacing
 
     def _schedule(self) -> None:
         n = self.samples
@@ -558,14 +589,9 @@ class RobotEstimator:
             job = self._jobs.get(ap)
             due = n >= job.start_n + lag if job is not None else False
             if job is not None and (due if self.deterministic else job.future.done()):
-                self._apply(ap, job.future.result())  # waits if the worker is late: deterministic
+                self._apply(ap, job)
                 del self._jobs[ap]
-                # real time: the next job waits until the worker's CPU per sample is in budget
-                spacing = max(every, math.ceil(self.refit_cpu_ms[-1] / self.refit_budget_ms))
-                # agents that started together would refit together and load the machine in
-                # bursts: each waits a further seed-dependent part of the spacing, so their
-                # periods differ and their refits drift apart
-                self._next_start[ap] = job.start_n + spacing + self._seed % spacing
+                self._next_start[ap] = self._budgeted_start(ap, job, every)
         if n < self.cfg.warmup_samples or (self.deterministic and (n - self.cfg.warmup_samples) % every):
             return
         for ap, gp in self.gps.items():
@@ -573,10 +599,11 @@ class RobotEstimator:
                 continue
             if not self.deterministic and n < self._next_start.get(ap, 0):
                 continue
-            fn, args = self._job(ap, gp, n)
+            hyper = self._hyper_due(ap, n)
+            fn, args = self._job(ap, gp, n, hyper)
             # inline (no worker) it is computed now, but applied at the same sample as a worker's
             # result, so inline and background runs give identical estimates
-            self._jobs[ap] = _Job(n, self.run_async(_timed, fn, *args))
+            self._jobs[ap] = _Job(n, self.run_async(_timed, fn, *args), hyper)
 
     def locate(self, center: Array | tuple[float, float]) -> dict[str, ApFix]:
         """The AP estimate of every AP: the posterior (bayes), else HGP centred on ``center``."""

@@ -16,6 +16,13 @@ REALTIME_REFIT_MS_PER_SAMPLE = 4.0
 # (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most
 # k * max_speed * dt.
 GOSSIP_BUDGET_PER_S = 100.0
+# Within that budget a real-time agent refits the kernel hyperparameters only once its samples
+# have grown by this factor since the last such refit and the posterior updates since then have
+# cost as much worker CPU as it did; every other job is a posterior update (a quarter of the
+# cost at 150 samples). Hyperparameters move slowly, the posterior takes every new sample in:
+# spent this way the budget updates the estimate three to four times as often (RESULTS 0,
+# session 21). In lockstep the hyperparameters are refitted every ``retrain_every`` samples.
+REALTIME_HYPER_GROWTH = 1.5
 # Niceness of the refit worker thread: every agent's cycle comes before any refit.
 REFIT_NICE = 5
 

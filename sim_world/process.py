@@ -133,7 +133,8 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
         log.info("all %d agents alive; starting %s (%s)", len(want), sc.name, sc.clock)
         period = sc.dt / sc.speed
         next_t = t_run = time.monotonic()
-        for tick in range(state.tick, sc.ticks):
+        first_tick = state.tick
+        for tick in range(first_tick, sc.ticks):
             if stop.is_set():
                 break
             if journal is not None:
@@ -158,7 +159,10 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
                 deadline = time.monotonic() + opts.deadline_s
                 last_send = time.monotonic()
                 while not stop.is_set():
-                    live = alive.alive("agent") & set(payloads)  # a robot whose sense was lost sends nothing
+                    # a robot whose sense was lost sends nothing; on the first tick every robot
+                    # seen at the start is waited for (up to the deadline), even if its liveliness
+                    # token flickers under load: the tick is then stepped with its command
+                    live = (alive.alive("agent") | (want if tick == first_tick else set())) & set(payloads)
                     if live <= book.have and logger.present(tick):
                         break
                     now = time.monotonic()

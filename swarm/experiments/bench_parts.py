@@ -146,8 +146,7 @@ def _refit_ms(core: AgentCore, repeat: int) -> float:
     ap = est.ap_ids[0]
     times = []
     for _ in range(repeat):
-        est._hyper_n.pop(ap, None)  # force the hyperparameter refit as well: the costlier job
-        fn, args = est._job(ap, est.gps[ap], est.samples)
+        fn, args = est._job(ap, est.gps[ap], est.samples, True)
         t = time.thread_time()
         fn(*args)  # type: ignore[operator]  # _job gives (callable, args) typed as objects: a worker job
         times.append((time.thread_time() - t) * 1e3)

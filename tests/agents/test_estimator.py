@@ -4,10 +4,12 @@ room-scale discrepancy term (or a hyperprior) are what make its ellipse honest; 
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from agents import estimator
 from agents.core import AgentCore
@@ -186,3 +188,47 @@ def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
     monkeypatch.setattr(AgentCore, "_swarm_room", lambda self, ap: False)
     ap_alone, rel_alone = _multiroom_coverage(tmp_path, "alone", seed=6)
     assert ap > ap_alone + 0.05 and rel > rel_alone + 0.1
+
+
+def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]], list[float]]:
+    """(start sample, hyperparameter refit?) of every job of one AP, and the jobs' worker CPU, over
+    140 samples of a random walk in the log-distance law (inline refits)."""
+    est = estimator.RobotEstimator(EstimatorConfig(), ["ap0"], seed=1, deterministic=deterministic)
+    est.refit_budget_ms = budget_ms
+    rng = np.random.default_rng(2)
+    X = np.cumsum(rng.normal(0.0, 0.05, (140, 2)), axis=0)
+    y = D0 + ETA * log_distance(np.array([[1.0, 0.5]]), X)[0] + rng.normal(0.0, 2.0, 140)
+    kinds: list[tuple[int, bool]] = []
+    for x, v in zip(X, y, strict=True):
+        est.add(x, {"ap0": float(v)})
+        if (job := est._jobs.get("ap0")) is not None and (not kinds or kinds[-1][0] != job.start_n):
+            kinds.append((job.start_n, job.hyper))
+    return kinds, est.refit_cpu_ms
+
+
+def test_real_time_spends_its_refit_budget_on_posterior_updates() -> None:
+    """Lockstep refits the hyperparameters every ``retrain_every`` samples. Real time refits them
+    only once the samples have grown by REALTIME_HYPER_GROWTH and the posterior updates since have
+    cost as much worker CPU as the last such refit; every other job is a posterior update."""
+    lock, _ = _kinds(True, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
+    assert [n for n, h in lock if h] == list(range(10, 141, 10))
+    assert all(not h for n, h in lock if n % 10)
+    with threadpool_limits(1):  # as in an agent: the worker's CPU is its own thread's
+        rt, cpu = _kinds(False, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
+    hyper = [k for k, (_, h) in enumerate(rt) if h]
+    assert hyper[0] == 0 and len(hyper) >= 2 and len(rt) > 2 * len(hyper)
+    for a, b in itertools.pairwise(hyper):
+        assert rt[b][0] >= estimator.REALTIME_HYPER_GROWTH * rt[a][0]
+        assert sum(cpu[a + 1:b]) >= cpu[a]
+
+
+def test_real_time_refits_never_borrow_against_samples_to_come() -> None:
+    """Each real-time job starts only once the jobs before it, plus one more of the last one's
+    cost, are within the budget's CPU per sample so far: on a budget that pays for one refit in
+    a few hundred samples (50 robots on two cores) the run's last refit is not paid after it."""
+    budget = 1.0
+    with threadpool_limits(1):
+        rt, cpu = _kinds(False, budget)
+    assert rt[0][0] == 10
+    for k in range(1, len(rt)):
+        assert sum(cpu[:k]) + cpu[k - 1] <= budget * rt[k][0]
