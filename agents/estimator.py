@@ -43,7 +43,13 @@ from agents.estimation.gp import (
 from agents.estimation.hgp import SourceEstimate, hgp_search
 from agents.estimation.kernels import KernelName, kernel
 from agents.estimation.samples import SampleSet
-from agents.realtime import REALTIME_HYPER_GROWTH, REALTIME_REFIT_MS_PER_SAMPLE, REFIT_NICE
+from agents.realtime import (
+    FIRST_FIT_BURST,
+    FIRST_FIT_MS_ESTIMATE,
+    REALTIME_HYPER_GROWTH,
+    REALTIME_REFIT_MS_PER_SAMPLE,
+    REFIT_NICE,
+)
 from swarm.messages import sym2
 from swarm.scenario import DEFAULT_RESOLUTIONS, AgentConfig, Arena, HyperPriorConfig, LogNormalConfig
 
@@ -393,6 +399,10 @@ class RobotEstimator:
         self.deterministic = deterministic
         self._pool = (ThreadPoolExecutor(1, thread_name_prefix="refit", initializer=_lower_priority)
                       if background else None)
+        if self._pool is not None:
+            # the worker thread starts now, not at the first refit: starting it there blocked
+            # the cycle until the loaded machine scheduled the new thread (0.3-1.2 s at 50 robots)
+            self._pool.submit(int).result()
         self._jobs: dict[str, _Job] = {}
         self._next_start: dict[str, int] = {}  # real time: the sample a next refit may start at
         self._spent_ms: dict[str, float] = {}  # real time: each AP's applied jobs' worker CPU
@@ -581,6 +591,11 @@ class RobotEstimator:
         spacing = max(every, math.ceil(cost / self.refit_budget_ms))
         return first + self._seed % spacing
 
+    def _first_start(self, ap: str) -> int:
+        """Real time: the sample of the AP's first refit, spread by seed (FIRST_FIT_BURST)."""
+        spread = max(1, math.ceil(FIRST_FIT_MS_ESTIMATE / (FIRST_FIT_BURST * self.refit_budget_ms)))
+        return self.cfg.warmup_samples + (self._seed + self.ap_ids.index(ap)) % spread
+
     def _schedule(self) -> None:
         n = self.samples
         every = min(self.cfg.posterior_every, self.cfg.retrain_every) if self.is_bayes else self.cfg.retrain_every
@@ -597,7 +612,7 @@ class RobotEstimator:
         for ap, gp in self.gps.items():
             if ap in self._jobs or self.positions(ap).shape[0] < 2:
                 continue
-            if not self.deterministic and n < self._next_start.get(ap, 0):
+            if not self.deterministic and n < self._next_start.get(ap, self._first_start(ap)):
                 continue
             hyper = self._hyper_due(ap, n)
             fn, args = self._job(ap, gp, n, hyper)

@@ -23,6 +23,15 @@ GOSSIP_BUDGET_PER_S = 100.0
 # spent this way the budget updates the estimate three to four times as often (RESULTS 0,
 # session 21). In lockstep the hyperparameters are refitted every ``retrain_every`` samples.
 REALTIME_HYPER_GROWTH = 1.5
+# Agents that start together reach their warm-up together: their first refits, all at once, held
+# 50 robots' cycles back for a second (a third of the agent-ticks of ticks 10-20 skipped). In real
+# time each agent's first refit of an AP waits a seed-dependent part of FIRST_FIT_MS_ESTIMATE /
+# (FIRST_FIT_BURST * its per-sample budget) samples: the swarm's first refits may draw on the
+# machine at FIRST_FIT_BURST times the steady refit rate (10 samples at 50 robots and 10 Hz, none
+# at 3 robots; spread over 20, the later ones reached 20 samples, where a fit costs twice as
+# much: coverage 0.96, not 0.999). FIRST_FIT_MS_ESTIMATE: a first refit's worker CPU, 45-73 ms here.
+FIRST_FIT_MS_ESTIMATE = 60.0
+FIRST_FIT_BURST = 20.0
 # Niceness of the refit worker thread: every agent's cycle comes before any refit.
 REFIT_NICE = 5
 

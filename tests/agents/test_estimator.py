@@ -5,6 +5,7 @@ room-scale discrepancy term (or a hyperprior) are what make its ellipse honest; 
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 
 import numpy as np
@@ -229,6 +230,26 @@ def test_real_time_refits_never_borrow_against_samples_to_come() -> None:
     budget = 1.0
     with threadpool_limits(1):
         rt, cpu = _kinds(False, budget)
-    assert rt[0][0] == 10
+    # the first refit waits a seed-dependent part of the first-fit spread: 6 samples at 1 ms
+    spread = math.ceil(estimator.FIRST_FIT_MS_ESTIMATE / (estimator.FIRST_FIT_BURST * budget))
+    assert rt[0][0] == 10 + 1 % spread  # seed 1, the first AP
     for k in range(1, len(rt)):
         assert sum(cpu[:k]) + cpu[k - 1] <= budget * rt[k][0]
+
+
+def test_real_time_first_refits_of_a_swarm_are_spread_over_the_burst_window() -> None:
+    """50 agents that start together (50 robots on two cores: 0.3 ms a sample) first refit over
+    consecutive samples, about as many at each; 3 robots (4 ms a sample) barely wait."""
+    def firsts(budget_ms: float, robots: int) -> list[int]:
+        out = []
+        for k in range(robots):
+            est = estimator.RobotEstimator(EstimatorConfig(), ["ap0"], seed=7000 + k, deterministic=False)
+            est.refit_budget_ms = budget_ms
+            out.append(est._first_start("ap0"))
+        return out
+
+    swarm = firsts(0.3, 50)
+    spread = math.ceil(estimator.FIRST_FIT_MS_ESTIMATE / (estimator.FIRST_FIT_BURST * 0.3))
+    assert spread >= 5 and sorted(set(swarm)) == list(range(10, 10 + spread))
+    assert max(swarm.count(n) for n in swarm) <= math.ceil(50 / spread)
+    assert max(firsts(estimator.REALTIME_REFIT_MS_PER_SAMPLE, 3)) <= 11
