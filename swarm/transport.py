@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import random
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,8 +144,34 @@ def open_session(ep: Endpoints) -> zenoh.Session:
     return zenoh.open(make_config(ep))
 
 
+# Listening ports are picked below the kernel's ephemeral range: a port 0 resolution gives one
+# inside it, and between the pick and the listen an outgoing connection could take it as its
+# source port (seen: a world's three restarts all "Address already in use")
+LISTEN_PORT_LOW = 20000
+EPHEMERAL_RANGE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+PORT_TRIES = 50
+_RNG = random.SystemRandom()  # not the seeded module state: concurrent runs must not pick alike
+
+
+def _ephemeral_low() -> int:
+    try:
+        return int(EPHEMERAL_RANGE.read_text().split()[0])
+    except (OSError, ValueError, IndexError):  # not Linux: the IANA dynamic range
+        return 49152
+
+
 def free_tcp_locator(host: str = "127.0.0.1") -> str:
-    """A ``tcp/host:port`` locator on a port that is free right now (port 0 resolution)."""
+    """A ``tcp/host:port`` locator on a port that is free right now, below the ephemeral range
+    when there is room (else port 0 resolution)."""
+    high = _ephemeral_low()
+    for _ in range(PORT_TRIES if high > LISTEN_PORT_LOW else 0):
+        port = _RNG.randrange(LISTEN_PORT_LOW, high)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return f"tcp/{host}:{port}"
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return f"tcp/{host}:{s.getsockname()[1]}"
