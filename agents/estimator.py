@@ -47,6 +47,7 @@ from agents.realtime import (
     FIRST_FIT_BURST,
     FIRST_FIT_MS_ESTIMATE,
     REALTIME_HYPER_GROWTH,
+    REALTIME_HYPER_SHARE,
     REALTIME_REFIT_MS_PER_SAMPLE,
     REFIT_NICE,
 )
@@ -405,12 +406,13 @@ class RobotEstimator:
             self._pool.submit(int).result()
         self._jobs: dict[str, _Job] = {}
         self._next_start: dict[str, int] = {}  # real time: the sample a next refit may start at
-        self._spent_ms: dict[str, float] = {}  # real time: each AP's applied jobs' worker CPU
         self._hyper_n: dict[str, int] = {}  # the sample of each AP's last hyperparameter refit
-        # real time, per AP: the last hyperparameter refit's worker CPU, and the posterior
-        # updates' since (ms): see REALTIME_HYPER_GROWTH
-        self._hyper_cpu: dict[str, float] = {}
-        self._post_cpu: dict[str, float] = {}
+        # real time, per AP, worker CPU (ms): the hyperparameter refits' and the posterior
+        # updates' in all (the two accounts of REALTIME_HYPER_SHARE), and the last of each kind
+        self._hyper_spent: dict[str, float] = {}
+        self._post_spent: dict[str, float] = {}
+        self._hyper_last: dict[str, float] = {}
+        self._post_last: dict[str, float] = {}
         self.refit_cpu_ms: list[float] = []  # worker CPU of every applied refit
         self._fixes: dict[str, ApFix] = {}
         self.refit_budget_ms = REALTIME_REFIT_MS_PER_SAMPLE
@@ -549,47 +551,43 @@ class RobotEstimator:
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 
-    def _hyper_due(self, ap: str, n: int) -> bool:
-        """Whether the job started at sample ``n`` refits the kernel hyperparameters too: every
-        ``retrain_every`` samples in lockstep; in real time see REALTIME_HYPER_GROWTH."""
+    def _lockstep_kind(self, ap: str, n: int) -> bool:
+        """Lockstep: whether the job started at sample ``n`` refits the kernel hyperparameters
+        too (every ``retrain_every`` samples)."""
         last = self._hyper_n.get(ap)
-        if last is None:
-            due = True
-        elif self.deterministic:
-            due = n - last >= self.cfg.retrain_every
-        else:
-            due = (n - last >= self.cfg.retrain_every and n >= REALTIME_HYPER_GROWTH * last
-                   and self._post_cpu.get(ap, 0.0) >= self._hyper_cpu.get(ap, 0.0))
-        if due:
-            self._hyper_n[ap] = n
-        return due
+        return last is None or n - last >= self.cfg.retrain_every
+
+    def _realtime_kind(self, ap: str, n: int) -> bool | None:
+        """Real time: the job to start at sample ``n`` (True: hyperparameters too, False: a
+        posterior update), or None to wait: each kind from its own account of ``refit_budget_ms``
+        per sample so far, the job included at the cost of the last of its kind (no borrowing
+        against samples to come), hyperparameters when REALTIME_HYPER_GROWTH says so."""
+        if n < self._next_start.get(ap, self._first_start(ap)):
+            return None
+        last_n = self._hyper_n.get(ap)
+        if last_n is None:
+            return True  # the first fit
+        budget = self.refit_budget_ms * n
+        hyper = self._hyper_last[ap]
+        wanted = n - last_n >= self.cfg.retrain_every and n >= REALTIME_HYPER_GROWTH * last_n
+        if wanted and hyper <= REALTIME_HYPER_SHARE * budget - self._hyper_spent[ap]:
+            return True
+        # before the first posterior update its cost is not known: the refit's, to be safe
+        post = self._post_last.get(ap, hyper)
+        return False if post <= (1.0 - REALTIME_HYPER_SHARE) * budget - self._post_spent.get(ap, 0.0) else None
 
     def _apply(self, ap: str, job: _Job) -> None:
         result, cpu_ms = job.future.result()  # waits if the worker is late: deterministic
         self.refit_cpu_ms.append(cpu_ms)
-        if job.hyper:
-            self._hyper_cpu[ap], self._post_cpu[ap] = cpu_ms, 0.0
-        else:
-            self._post_cpu[ap] = self._post_cpu.get(ap, 0.0) + cpu_ms
+        spent, last = (self._hyper_spent, self._hyper_last) if job.hyper else (self._post_spent, self._post_last)
+        spent[ap] = spent.get(ap, 0.0) + cpu_ms
+        last[ap] = cpu_ms
         if isinstance(result, BayesFit):
             self.bayes[ap] = result
         else:
             assert isinstance(result, tuple)  # fit_model's (hyper, mean function)
             self.gps[ap].apply(*result)
         self.refits += 1
-
-    def _budgeted_start(self, ap: str, job: _Job, every: int) -> int:
-        """Real time: the first sample at which the AP's refits, the next one costing what the
-        last did, have spent no more than ``refit_budget_ms`` per sample so far (no borrowing
-        against samples to come: a run's last refit is paid for inside the run), and at least
-        ``every`` samples after the last job's start."""
-        cost = self.refit_cpu_ms[-1]
-        self._spent_ms[ap] = spent = self._spent_ms.get(ap, 0.0) + cost
-        first = max(job.start_n + every, math.ceil((spent + cost) / self.refit_budget_ms))
-        # agents that started together would refit together and load the machine in bursts:
-        # each waits a further seed-dependent part of the spacing, so their refits drift apart
-        spacing = max(every, math.ceil(cost / self.refit_budget_ms))
-        return first + self._seed % spacing
 
     def _first_start(self, ap: str) -> int:
         """Real time: the sample of the AP's first refit, spread by seed (FIRST_FIT_BURST)."""
@@ -606,15 +604,20 @@ class RobotEstimator:
             if job is not None and (due if self.deterministic else job.future.done()):
                 self._apply(ap, job)
                 del self._jobs[ap]
-                self._next_start[ap] = self._budgeted_start(ap, job, every)
+                # real time: at least ``every`` samples apart, and a seed-dependent part of that
+                # more, so that agents which started together drift apart
+                self._next_start[ap] = job.start_n + every + self._seed % every
         if n < self.cfg.warmup_samples or (self.deterministic and (n - self.cfg.warmup_samples) % every):
             return
         for ap, gp in self.gps.items():
             if ap in self._jobs or self.positions(ap).shape[0] < 2:
                 continue
-            if not self.deterministic and n < self._next_start.get(ap, self._first_start(ap)):
+            kind = self._lockstep_kind(ap, n) if self.deterministic else self._realtime_kind(ap, n)
+            if kind is None:
                 continue
-            hyper = self._hyper_due(ap, n)
+            hyper = kind
+            if hyper:
+                self._hyper_n[ap] = n
             fn, args = self._job(ap, gp, n, hyper)
             # inline (no worker) it is computed now, but applied at the same sample as a worker's
             # result, so inline and background runs give identical estimates

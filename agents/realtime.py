@@ -16,13 +16,17 @@ REALTIME_REFIT_MS_PER_SAMPLE = 4.0
 # (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most
 # k * max_speed * dt.
 GOSSIP_BUDGET_PER_S = 100.0
-# Within that budget a real-time agent refits the kernel hyperparameters only once its samples
-# have grown by this factor since the last such refit and the posterior updates since then have
-# cost as much worker CPU as it did; every other job is a posterior update (a quarter of the
-# cost at 150 samples). Hyperparameters move slowly, the posterior takes every new sample in:
-# spent this way the budget updates the estimate three to four times as often (RESULTS 0,
-# session 21). In lockstep the hyperparameters are refitted every ``retrain_every`` samples.
+# How a real-time agent spends that budget, per AP. It is two accounts, never borrowed against
+# samples to come: hyperparameter refits may spend REALTIME_HYPER_SHARE of budget x samples, and
+# posterior updates the rest, each job starting only once its account pays for it at the cost of
+# the last job of its kind. The hyperparameters are refitted once the samples have grown by
+# REALTIME_HYPER_GROWTH since the last such refit; every other job is a posterior update (a
+# quarter to a third of a refit's cost). Hyperparameters move slowly, the posterior takes every
+# new sample in. One account for both let a late 450 ms refit (150 samples, 3 robots) freeze an
+# agent's estimate for 100 samples. In lockstep none of this applies: the posterior is updated
+# every ``posterior_every`` samples and the hyperparameters every ``retrain_every``.
 REALTIME_HYPER_GROWTH = 1.5
+REALTIME_HYPER_SHARE = 0.5
 # Agents that start together reach their warm-up together: their first refits, all at once, held
 # 50 robots' cycles back for a second (a third of the agent-ticks of ticks 10-20 skipped). In real
 # time each agent's first refit of an AP waits a seed-dependent part of FIRST_FIT_MS_ESTIMATE /

@@ -209,32 +209,38 @@ def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]
 
 def test_real_time_spends_its_refit_budget_on_posterior_updates() -> None:
     """Lockstep refits the hyperparameters every ``retrain_every`` samples. Real time refits them
-    only once the samples have grown by REALTIME_HYPER_GROWTH and the posterior updates since have
-    cost as much worker CPU as the last such refit; every other job is a posterior update."""
+    only once the samples have grown by REALTIME_HYPER_GROWTH; every other job is a posterior
+    update."""
     lock, _ = _kinds(True, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
     assert [n for n, h in lock if h] == list(range(10, 141, 10))
     assert all(not h for n, h in lock if n % 10)
     with threadpool_limits(1):  # as in an agent: the worker's CPU is its own thread's
-        rt, cpu = _kinds(False, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
+        rt, _ = _kinds(False, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
     hyper = [k for k, (_, h) in enumerate(rt) if h]
     assert hyper[0] == 0 and len(hyper) >= 2 and len(rt) > 2 * len(hyper)
     for a, b in itertools.pairwise(hyper):
         assert rt[b][0] >= estimator.REALTIME_HYPER_GROWTH * rt[a][0]
-        assert sum(cpu[a + 1:b]) >= cpu[a]
 
 
-def test_real_time_refits_never_borrow_against_samples_to_come() -> None:
-    """Each real-time job starts only once the jobs before it, plus one more of the last one's
-    cost, are within the budget's CPU per sample so far: on a budget that pays for one refit in
-    a few hundred samples (50 robots on two cores) the run's last refit is not paid after it."""
-    budget = 1.0
+@pytest.mark.parametrize("budget", [1.0, estimator.REALTIME_REFIT_MS_PER_SAMPLE])
+def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) -> None:
+    """Each real-time job starts only once the account of its kind (REALTIME_HYPER_SHARE of the
+    budget for hyperparameter refits, the rest for posterior updates) pays for the jobs of that
+    kind before it plus one more at the last one's cost: on a budget that pays for a refit in a
+    few hundred samples (50 robots on two cores) the run's last refit is not paid after it."""
     with threadpool_limits(1):
         rt, cpu = _kinds(False, budget)
-    # the first refit waits a seed-dependent part of the first-fit spread: 6 samples at 1 ms
+    # the first refit waits a seed-dependent part of the first-fit spread
     spread = math.ceil(estimator.FIRST_FIT_MS_ESTIMATE / (estimator.FIRST_FIT_BURST * budget))
     assert rt[0][0] == 10 + 1 % spread  # seed 1, the first AP
+    share = {True: estimator.REALTIME_HYPER_SHARE, False: 1.0 - estimator.REALTIME_HYPER_SHARE}
     for k in range(1, len(rt)):
-        assert sum(cpu[:k]) + cpu[k - 1] <= budget * rt[k][0]
+        n, hyper = rt[k]
+        same = [c for (_, h), c in zip(rt[:k], cpu[:k], strict=True) if h == hyper]
+        projected = same[-1] if same else cpu[0]  # a first posterior update: the refit's cost
+        assert sum(same) + projected <= share[hyper] * budget * n
+    # 4 ms a sample pays for jobs all along; 1 ms for the first fit and perhaps one more
+    assert len(rt) > (5 if budget == estimator.REALTIME_REFIT_MS_PER_SAMPLE else 0)
 
 
 def test_real_time_first_refits_of_a_swarm_are_spread_over_the_burst_window() -> None:
