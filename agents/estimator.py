@@ -46,6 +46,7 @@ from agents.estimation.samples import SampleSet
 from agents.realtime import (
     FIRST_FIT_BURST,
     FIRST_FIT_MS_ESTIMATE,
+    HYPER_STAGGER_STEPS,
     REALTIME_HYPER_GROWTH,
     REALTIME_HYPER_SHARE,
     REALTIME_REFIT_MS_PER_SAMPLE,
@@ -568,9 +569,14 @@ class RobotEstimator:
         if last_n is None:
             return True  # the first fit
         budget = self.refit_budget_ms * n
-        hyper = self._hyper_last[ap]
+        # a restored agent (restore: a posterior from the checkpointed hyperparameters) has no
+        # refit cost of its own yet
+        hyper = self._hyper_last.get(ap, FIRST_FIT_MS_ESTIMATE)
         wanted = n - last_n >= self.cfg.retrain_every and n >= REALTIME_HYPER_GROWTH * last_n
-        if wanted and hyper <= REALTIME_HYPER_SHARE * budget - self._hyper_spent[ap]:
+        # each agent also keeps a seed-dependent part of a refit in reserve: agents that
+        # started together would otherwise refit at the same samples and load the machine in bursts
+        reserve = hyper * (self._seed % HYPER_STAGGER_STEPS) / HYPER_STAGGER_STEPS
+        if wanted and hyper + reserve <= REALTIME_HYPER_SHARE * budget - self._hyper_spent.get(ap, 0.0):
             return True
         # before the first posterior update its cost is not known: the refit's, to be safe
         post = self._post_last.get(ap, hyper)

@@ -27,6 +27,10 @@ GOSSIP_BUDGET_PER_S = 100.0
 # every ``posterior_every`` samples and the hyperparameters every ``retrain_every``.
 REALTIME_HYPER_GROWTH = 1.5
 REALTIME_HYPER_SHARE = 0.5
+# A hyperparameter refit also waits until the account holds a seed-dependent k / this of one more
+# refit (k = seed mod this): with the same costs, 10 agents that started together refitted at the
+# same samples (80 and 160) and skipped 3-9 % of their ticks in those bursts.
+HYPER_STAGGER_STEPS = 16
 # Agents that start together reach their warm-up together: their first refits, all at once, held
 # 50 robots' cycles back for a second (a third of the agent-ticks of ticks 10-20 skipped). In real
 # time each agent's first refit of an AP waits a seed-dependent part of FIRST_FIT_MS_ESTIMATE /

@@ -75,3 +75,20 @@ def test_a_recovered_tick_asked_again_is_estimated_but_not_learnt_twice() -> Non
     g = core.on_sense(s)  # the lockstep world re-sends the tick it waits for
     assert g is not None and g.tick == 30 and core.estimator.samples == 31
     assert core.on_sense(s) is g  # and again: idempotent
+
+
+def test_a_resumed_real_time_core_goes_on_refitting(tmp_path: Path) -> None:
+    """A real-time agent resumed from its checkpoint has no refit cost of its own yet (its one
+    refit was the checkpoint's posterior): its schedule goes on all the same."""
+    path = tmp_path / "r0.jsonl"
+    core = AgentCore("r0", _scenario("clock=realtime"))
+    core.journal = Journal(path)
+    _run(core, range(TICKS), np.random.default_rng(1))
+    core.journal.close()
+    ckpt = load(path)
+    assert ckpt is not None
+    resumed = AgentCore("r0", _scenario("clock=realtime"))
+    resumed.restore(ckpt)
+    refits = resumed.estimator.refits
+    _run(resumed, range(TICKS, 3 * TICKS), np.random.default_rng(2))
+    assert resumed.estimator.refits > refits and resumed.fixes["ap0"].ready
