@@ -372,7 +372,7 @@ NOT_READY = ApFix(False)
 class _Job:
     start_n: int
     future: Future[tuple[object, float]]  # (the job's result, its CPU ms): see _timed
-    hyper: bool = True  # whether it refits the kernel hyperparameters too
+    hyper: bool  # whether it refits the kernel hyperparameters too
 
 
 class RobotEstimator:
@@ -563,7 +563,8 @@ class RobotEstimator:
         posterior update), or None to wait: each kind from its own account of ``refit_budget_ms``
         per sample so far, the job included at the cost of the last of its kind (no borrowing
         against samples to come), hyperparameters when REALTIME_HYPER_GROWTH says so."""
-        if n < self._next_start.get(ap, self._first_start(ap)):
+        start = self._next_start.get(ap)
+        if n < (self._first_start(ap) if start is None else start):
             return None
         last_n = self._hyper_n.get(ap)
         if last_n is None:
@@ -618,10 +619,9 @@ class RobotEstimator:
         for ap, gp in self.gps.items():
             if ap in self._jobs or self.positions(ap).shape[0] < 2:
                 continue
-            kind = self._lockstep_kind(ap, n) if self.deterministic else self._realtime_kind(ap, n)
-            if kind is None:
+            hyper = self._lockstep_kind(ap, n) if self.deterministic else self._realtime_kind(ap, n)
+            if hyper is None:
                 continue
-            hyper = kind
             if hyper:
                 self._hyper_n[ap] = n
             fn, args = self._job(ap, gp, n, hyper)

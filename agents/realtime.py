@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-# A refit's worker CPU spread over at least this many milliseconds per sample (a 100 ms refit
-# then runs every 25 samples, not every 5), so N agents fit on a small machine; ``swarm run``
+# A refit's worker CPU spread over at least this many milliseconds per sample (split in the two
+# accounts below: a 100 ms hyperparameter refit then at most every 50 samples, not every 10), so
+# N agents fit on a small machine; ``swarm run``
 # lowers it to each agent's share when many agents share the machine (1.0 ms cost 3 robots at
 # 30 Hz 1.39x lockstep's RMSE with both residual models, RESULTS 15).
 REALTIME_REFIT_MS_PER_SAMPLE = 4.0
@@ -29,7 +30,8 @@ REALTIME_HYPER_GROWTH = 1.5
 REALTIME_HYPER_SHARE = 0.5
 # A hyperparameter refit also waits until the account holds a seed-dependent k / this of one more
 # refit (k = seed mod this): with the same costs, 10 agents that started together refitted at the
-# same samples (80 and 160) and skipped 3-9 % of their ticks in those bursts.
+# same samples (80 and 160) and skipped 3-9 % of their ticks in those bursts. Measured with it:
+# 2.1-11.2 %, no better (RESULTS 8, session 21); the skips there come from the spent budget.
 HYPER_STAGGER_STEPS = 16
 # Agents that start together reach their warm-up together: their first refits, all at once, held
 # 50 robots' cycles back for a second (a third of the agent-ticks of ticks 10-20 skipped). In real
