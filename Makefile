@@ -33,6 +33,7 @@ bench-all: $(STAMP)
 	$(BIN)/swarm bench accuracy --trials 6 --scenarios multiroom --variants ours,paper,explore
 	$(BIN)/swarm bench accuracy --trials 10 --scenarios realistic --variants ours,paper
 	$(BIN)/swarm bench relative --trials 5 --variants ours,paper
+	$(BIN)/swarm bench calibration --trials 10 --variants ours
 	$(BIN)/swarm bench ap --trials 10
 	$(BIN)/swarm bench rendezvous --trials 5
 	$(BIN)/swarm bench scalability

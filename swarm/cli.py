@@ -100,8 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     lg.add_argument("--append", action="store_true",
                     help="a restarted logger: add to the CSV files already in --out (a fresh recording part)")
     b = sub.add_parser("bench", help="benchmarks and paper reproduction")
-    b.add_argument("experiment", choices=["core", "ap", "relative", "accuracy", "scalability", "rendezvous", "load",
-                                          "real", "ros2", "byzantine", "all"])
+    b.add_argument("experiment", choices=["core", "ap", "relative", "calibration", "accuracy", "scalability",
+                                          "rendezvous", "load", "real", "ros2", "byzantine", "all"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--trials", type=int)
     b.add_argument("--ticks", type=int,

@@ -102,7 +102,7 @@ def format_core(res: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-DEFAULT_TRIALS = {"ap": 10, "relative": 10, "scalability": 5, "rendezvous": 5, "load": 1, "ros2": 3,
+DEFAULT_TRIALS = {"ap": 10, "relative": 10, "calibration": 10, "scalability": 5, "rendezvous": 5, "load": 1, "ros2": 3,
                   "byzantine": 10}
 
 
@@ -146,8 +146,8 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
         res = run_ap(sc, seeds)
         rep.report_ap(res, folder, _header(exp, seeds, " One record per (seed, robot): 3 robots x 300 ticks of "
                                             "random walk each; times measured side by side in one process."))
-    elif exp in ("relative", "accuracy"):
-        names = ([f"paper_noise_{n}db" for n in bench_runs.NOISE_DB] if exp == "relative"
+    elif exp in ("relative", "calibration", "accuracy"):
+        names = ([f"paper_noise_{n}db" for n in bench_runs.NOISE_DB] if exp != "accuracy"
                  else [n.strip() for n in scenarios.split(",") if n.strip()])
         for n in names:
             if not (bench_runs.SCENARIOS / f"{n}.yaml").exists():
@@ -155,18 +155,23 @@ def run_experiment(exp: str, trials: int | None, out: Path, ticks: int | None = 
         if ticks is not None and ticks < 2:
             raise InputError(f"--ticks: expected an integer >= 2, got {ticks}")
         # one folder per (scenarios, ticks): two accuracy runs never overwrite each other's table
-        tag = (exp if exp == "relative" else f"{exp}-{'+'.join(names)}") + (f"-t{ticks}" if ticks else "")
+        sweep = exp in ("relative", "calibration")
+        tag = (exp if sweep else f"{exp}-{'+'.join(names)}") + (f"-t{ticks}" if ticks else "")
         wanted = {v.strip() for v in variants.split(",")} | {"ours"}
         known = {label.split()[0] for label in bench_runs.ACCURACY_VARIANTS}
         if wanted - known:
             raise InputError(f"--variants: expected names from {sorted(known)}, got {sorted(wanted - known)}")
-        res = bench_runs.accuracy(out / tag, seeds, names, ticks, wanted)
+        res = bench_runs.accuracy(out / tag, seeds, names, ticks, wanted, draw=exp == "calibration")
         rep.report_accuracy(res, out / tag, _header(exp, seeds, (
             " Each trial is one in-process lockstep run (`swarm.experiments.offline`, the same estimates "
             "as `swarm run`, tested) with `--set seed=S ticks=T agent.gp.mean=M`; the oracle is told the "
-            "channel and computes the exact AP posterior mean from the same `sense.csv`.")))
-        if exp == "relative":
+            "channel and computes the exact AP posterior from the same `sense.csv`; the channel-prior "
+            "oracle is the same posterior with the robots' prior of `rssi_d0` and eta instead."
+            + (" Each seed's AP position (uniform in the arena) and path-loss exponent (the robots' "
+               "prior) are drawn (`bench_runs.drawn_truth`)." if exp == "calibration" else ""))))
+        if sweep:
             rep.plot_vs_noise(res, out / tag)
+            rep.plot_coverage_vs_noise(res, out / tag)
     elif exp == "scalability":
         chosen = [v.strip() for v in variants.split(",") if v.strip()]
         if set(chosen) - set(bench_runs.SCALE_VARIANTS):

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+COVERAGE_TARGET = (0.90, 0.98)  # issue #20: a 95 % ellipse holding the truth this often is honest
+
 Records = list[dict[str, float]]
 
 
@@ -107,6 +109,25 @@ def plot_vs_noise(res: dict[str, dict[str, Records]], out: Path) -> None:
         ax[k].set_title(title)
     ax[0].legend()
     _save(plt, fig, out / "rmse_vs_noise.png")
+
+
+def plot_coverage_vs_noise(res: dict[str, dict[str, Records]], out: Path) -> None:
+    """AP and relative 95 % coverage against the shadowing std, per variant, beside the target band."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    noises = [int(n.removeprefix("paper_noise_").removesuffix("db")) for n in res]
+    for label in next(iter(res.values())):
+        for k, key in enumerate(("ap_cov95", "rel_cov95")):
+            m = [np.nanmean([r.get(key, math.nan) for r in res[n][label]]) for n in res]
+            if np.isfinite(m).any():
+                ax[k].plot(noises, m, marker="o", label=label)
+    for k, title in enumerate(("AP", "relative")):
+        ax[k].axhspan(*COVERAGE_TARGET, color="0.9", label="target")
+        ax[k].set_xlabel("shadowing std [dB]")
+        ax[k].set_ylabel("share of estimates whose 95 % ellipse holds the truth")
+        ax[k].set_title(title)
+    ax[0].legend()
+    _save(plt, fig, out / "coverage_vs_noise.png")
 
 
 def report_accuracy(res: dict[str, dict[str, Records]], out: Path, header: str) -> None:

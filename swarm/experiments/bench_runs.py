@@ -25,13 +25,16 @@ from typing import Any
 
 import numpy as np
 
+from agents.estimation.ap_posterior import ETA_PRIOR
 from swarm.errors import ProcessFailure
-from swarm.scenario import load_scenario
+from swarm.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "scenarios"
 RENDEZVOUS_MEANS = ("constant", "bayes")  # the paper's, and ours (the default)
 NOISE_DB = (1, 2, 4, 6, 8)
+DRAW_SEED = 8  # drawn_truth's stream, apart from the scenario's own seeds
+DRAW_ETA_RANGE = (2.0, 4.0)  # indoor exponents; the prior's 3 +/- 0.3 almost never leaves it
 SCALE = ("scale_3x2_3robots", "scale_4x3_6robots", "scale_5x4_8robots", "scale_6x5_10robots")
 SUCCESS_SPREAD_M = 0.5  # rendezvous succeeds when every pair ends within this distance
 CLOSE_SEEDS = 10  # random close starts (scenarios/rendezvous_close.yaml)
@@ -120,9 +123,25 @@ def _accuracy_record(s: dict[str, Any]) -> dict[str, float]:
             "gossip_b": s.get("gossip_bytes_mean", float("nan"))}
 
 
+def drawn_truth(sc: Scenario, seed: int) -> list[str]:
+    """``--set`` overrides that draw each AP's position and path-loss exponent from the robots'
+    own prior (uniform in the arena, :data:`ETA_PRIOR`), by ``seed``: a fixed truth where the
+    prior is densest (an AP mid-arena, the prior's exponent) is held by an honest 95 % ellipse
+    more often than 95 % of the time, so calibration is judged over truths the prior allows."""
+    rng = np.random.default_rng([DRAW_SEED, seed])
+    sets = []
+    for i, _ in enumerate(sc.access_points):
+        x, y = rng.uniform(*sc.arena.x), rng.uniform(*sc.arena.y)
+        eta = float(np.clip(rng.normal(*ETA_PRIOR), *DRAW_ETA_RANGE))
+        sets += [f"access_points.{i}.position=[{x:.3f}, {y:.3f}]", f"access_points.{i}.path_loss_exponent={eta:.3f}"]
+    return sets
+
+
 def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | None,
-             variants: set[str] | None = None, jobs: int = 2) -> dict[str, dict[str, list[dict[str, float]]]]:
-    """``{scenario: {variant: [record per seed]}}`` plus ``"oracle"``, trials two at a time."""
+             variants: set[str] | None = None, jobs: int = 2,
+             draw: bool = False) -> dict[str, dict[str, list[dict[str, float]]]]:
+    """``{scenario: {variant: [record per seed]}}`` plus ``"oracle"`` and ``"oracle, channel
+    prior"``, trials two at a time; ``draw``: each seed's AP truths from :func:`drawn_truth`."""
     tasks = []
     for name in scenarios:
         sc = load_scenario(SCENARIOS / f"{name}.yaml")
@@ -132,18 +151,21 @@ def accuracy(out: Path, seeds: list[int], scenarios: list[str], ticks: int | Non
             if variants is not None and label.split()[0] not in variants:
                 continue
             for seed in seeds:
-                tag = f"{name}-t{n_ticks}-{label.split()[0]}-s{seed}"
-                args = [f"seed={seed}", f"ticks={n_ticks}", *sets]
+                tag = f"{name}-t{n_ticks}-{label.split()[0]}-s{seed}" + ("-drawn" if draw else "")
+                args = [f"seed={seed}", f"ticks={n_ticks}", *sets, *(drawn_truth(sc, seed) if draw else [])]
                 tasks.append((name, label, tag, args, every if i == 0 else None))
     recs = offline_trials(out, [(name, tag, args, every) for name, _, tag, args, every in tasks], jobs)
     res: dict[str, dict[str, list[dict[str, float]]]] = {}
     for (name, label, *_), rec in zip(tasks, recs, strict=True):
         by = res.setdefault(name, {})
         by.setdefault(label, []).append(rec)
-        if "oracle_rel_rmse_m" in rec:
-            by.setdefault("oracle", []).append({"rmse_m": rec["oracle_rel_rmse_m"],
-                                                "rmse_final_m": rec["oracle_rel_rmse_final_m"],
-                                                "ale_m": rec["oracle_ap_ale_mean_m"]})
+        for key, row in (("oracle_", "oracle"), ("oracle_prior_", "oracle, channel prior")):
+            if f"{key}rel_rmse_m" in rec:
+                by.setdefault(row, []).append({"rmse_m": rec[f"{key}rel_rmse_m"],
+                                               "rmse_final_m": rec[f"{key}rel_rmse_final_m"],
+                                               "ale_m": rec[f"{key}ap_ale_mean_m"],
+                                               "ap_cov95": rec.get(f"{key}ap_coverage95", math.nan),
+                                               "rel_cov95": rec.get(f"{key}rel_coverage95", math.nan)})
     return res
 
 

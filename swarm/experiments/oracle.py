@@ -5,6 +5,9 @@ cells, or the exponential correlation), the multipath std and the quantization, 
 exact posterior mean of the AP from the robot's samples in ``sense.csv`` up to each tick, with the
 robot's own prior (``arena_prior``: what an online robot knows of where the AP may be). Eq. 11 on
 those means gives the relative estimates; errors use the same truth and ticks as :mod:`swarm.evaluation`.
+The same posterior with the channel's prior in place of the channel (``channel="prior"``) is an
+honest robot's answer given everything but ``rssi_d0`` and ``eta``: its coverage is the
+calibration target on a scenario whose truths sit where the prior is densest.
 """
 
 from __future__ import annotations
@@ -13,13 +16,14 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.estimation.ap_posterior import CellNoise, DenseNoise, Gaussian2, ap_posterior, arena_prior
+from agents.estimation.ap_posterior import BASE_PRIOR, CellNoise, DenseNoise, Gaussian2, ap_posterior, arena_prior
 from agents.estimation.kernels import sqdist
-from agents.estimation.relative import FrameView, locate_neighbor
+from agents.estimation.relative import FrameView, inside95, locate_neighbor
 from sim_world.radio import CELL
 from swarm.evaluation import rmse
 from swarm.frames import to_frame
@@ -28,6 +32,7 @@ from swarm.scenario import Scenario
 Array = NDArray[np.float64]
 KNOWN = 1e-10  # variance of the "known" channel weights
 QUANT_VAR = 1.0 / 12.0  # dB^2: rounding to whole dBm
+Channel = Literal["known", "prior"]
 
 
 @dataclass(frozen=True)
@@ -73,9 +78,12 @@ def load_samples(run: Path, sc: Scenario) -> tuple[dict[tuple[str, str], Samples
     return out, truth
 
 
-def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
-    """Relative RMSE (all ticks >= warmup, last 10 %) and the last evaluated tick's AP error of
-    the oracle, on ticks ``warmup, warmup + every, ...``."""
+def oracle_run(run: Path, sc: Scenario, every: int = 1, channel: Channel = "known") -> dict[str, float]:
+    """Relative RMSE (all ticks >= warmup, last 10 %), the last evaluated tick's AP error and the
+    AP and relative 95 % coverage of the exact posterior, on ticks ``warmup, warmup + every, ...``.
+    ``channel="prior"``: not told ``rssi_d0`` and ``eta`` but given the robots' own prior of them
+    (:data:`BASE_PRIOR`); the exact posterior of a robot that knows everything else, whose
+    coverage is what an honest estimator's is on this scenario."""
     samples, truth = load_samples(run, sc)
     robots = sc.robots.ids
     start = {rid: truth[(0, rid)] for rid in robots}
@@ -86,13 +94,16 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
     final_from = sc.ticks - max(1, math.ceil(0.1 * sc.ticks))
     fixes: dict[tuple[int, str], dict[str, tuple[Array, Array]]] = {}
     ap_err: list[float] = []
+    ap_in: list[bool] = []  # whether each AP posterior's 95 % ellipse holds the AP
+    rel_in: list[bool] = []
     for rid in robots:
         arena = np.array([sc.arena.width, sc.arena.height])
         for ap_id, ap in aps.items():
             s = samples.get((rid, ap_id))
             if s is None:
                 continue
-            known = Gaussian2(np.array([ap.rssi_d0, ap.path_loss_exponent]), KNOWN * np.eye(2))
+            known = (Gaussian2(np.array([ap.rssi_d0, ap.path_loss_exponent]), KNOWN * np.eye(2))
+                     if channel == "known" else BASE_PRIOR)
             true_c = np.array(to_frame(start[rid], *ap.position))
             for t in eval_ticks:
                 n = int(np.searchsorted(s.ticks, t, side="right"))
@@ -103,6 +114,8 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
                 post = ap_posterior(s.odom[:n], s.rssi[:n], _noise(sc, s, n), box, known,
                                     grid=sc.agent.hgp.grid, levels=sc.agent.hgp.levels, model_choice=False)
                 fixes.setdefault((t, rid), {})[ap_id] = (post.mean, post.cov)
+                d = post.mean - true_c
+                ap_in.append(inside95(float(d[0]), float(d[1]), *_sym(post.cov)))
                 if t == eval_ticks[-1]:
                     ap_err.append(float(np.linalg.norm(post.mean - true_c)))
     odom = {(int(t), rid): (float(x), float(y)) for (rid, _), s in samples.items()
@@ -123,10 +136,17 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1) -> dict[str, float]:
                 tx, ty = to_frame(start[i], *truth[(t, j)][:2])
                 e = math.hypot(fix.position[0] - tx, fix.position[1] - ty)
                 errs.append(e)
+                rel_in.append(inside95(fix.position[0] - tx, fix.position[1] - ty, *_sym(np.array(fix.cov))))
                 if t >= final_from:
                     final.append(e)
     return {"rel_rmse_m": rmse(errs), "rel_rmse_final_m": rmse(final),
-            "ap_ale_mean_m": float(np.mean(ap_err)) if ap_err else float("nan")}
+            "ap_ale_mean_m": float(np.mean(ap_err)) if ap_err else float("nan"),
+            "ap_coverage95": float(np.mean(ap_in)) if ap_in else float("nan"),
+            "rel_coverage95": float(np.mean(rel_in)) if rel_in else float("nan")}
+
+
+def _sym(cov: Array) -> tuple[float, float, float]:
+    return float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
 
 
 def main() -> int:
@@ -141,7 +161,9 @@ def main() -> int:
     run = Path(sys.argv[1])
     every = int(sys.argv[2]) if len(sys.argv) > 2 else 1
     with threadpool_limits(1):
-        res = oracle_run(run, load_scenario(run / "scenario.yaml"), every)
+        sc = load_scenario(run / "scenario.yaml")
+        res = oracle_run(run, sc, every)
+        res |= {f"prior_{k}": v for k, v in oracle_run(run, sc, every, "prior").items()}
     (run / "oracle.json").write_text(json.dumps(res, indent=1))
     return 0
 

@@ -60,3 +60,22 @@ def test_report_tables_from_records(tmp_path: Path) -> None:
 
 def test_spread_is_the_largest_pairwise_distance() -> None:
     assert spread({"r0": (0.0, 0.0), "r1": (3.0, 4.0), "r2": (1.0, 0.0)}) == pytest.approx(5.0)
+
+
+def test_drawn_truth_is_seeded_inside_the_arena_and_a_valid_override() -> None:
+    from swarm.experiments.bench_runs import DRAW_ETA_RANGE, SCENARIOS, drawn_truth
+    from swarm.scenario import load_scenario
+
+    path = SCENARIOS / "three_aps.yaml"
+    sc = load_scenario(path)
+    sets = drawn_truth(sc, 3)
+    assert sets == drawn_truth(sc, 3) and sets != drawn_truth(sc, 4)
+    assert len(sets) == 2 * len(sc.access_points)
+    drawn = load_scenario(path, sets)
+    positions = {ap.position for ap in drawn.access_points}
+    assert len(positions) == len(sc.access_points)  # each AP its own draw
+    for ap in drawn.access_points:
+        assert sc.arena.x[0] <= ap.position[0] <= sc.arena.x[1]
+        assert sc.arena.y[0] <= ap.position[1] <= sc.arena.y[1]
+        assert DRAW_ETA_RANGE[0] <= ap.path_loss_exponent <= DRAW_ETA_RANGE[1]
+    assert [ap.rssi_d0 for ap in drawn.access_points] == [ap.rssi_d0 for ap in sc.access_points]
