@@ -359,7 +359,8 @@ class AgentCore:
         # marginalised over a box-wide posterior of c, (d0, eta) are far from Gaussian (the model's
         # own posterior says so: the discrepancy widens where c is, not what d0 and eta are given c)
         room = self.estimator.room_verdict(ap) is True
-        if f.posterior is not None and f.posterior.model_var < CHANNEL_SHARE_MAX_VAR:
+        eager = self.byzantine is not None and self.byzantine.eager_channel  # a test liar's
+        if f.posterior is not None and (f.posterior.model_var < CHANNEL_SHARE_MAX_VAR or eager):
             own = f.posterior.own_beta
             info = np.linalg.inv(own.cov)
             channel = ChannelSummary(d0=round(float(own.mean[0]), 3), eta=round(float(own.mean[1]), 4),

@@ -210,13 +210,16 @@ class Byzantine(_Frozen):
     summary's ``d0``, ``ap_offset_m`` to every AP estimate's ``x`` (its own frame), and ``replay``
     sends, after each gossip, the one it made ``REPLAY_LAG_TICKS`` earlier again with a fresh seq.
     ``withhold_channel`` sends no channel summaries at all (no lie: the reference a filter that
-    refuses every lie of this robot can at best reach, for the benchmark)."""
+    refuses every lie of this robot can at best reach, for the benchmark). ``eager_channel``
+    sends its channel summary from its first fit on, before its AP posterior is tight enough for
+    an honest robot to share one, so that a ``d0_offset_db`` lie goes out in every run."""
 
     robot: Annotated[str, Field(pattern=r"^r[0-9]{1,4}$")]
     d0_offset_db: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     ap_offset_m: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     replay: bool = False
     withhold_channel: bool = False
+    eager_channel: bool = False
 
 
 class Faults(_Frozen):

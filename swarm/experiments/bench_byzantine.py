@@ -25,6 +25,10 @@ LIAR = "r4"
 LIES = {
     "clean": [],
     "d0 +20 dB": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.d0_offset_db=20.0"],
+    # the same lie, sent from r4's first fit on (an honest robot shares its channel only once its
+    # AP posterior is tight: without this, r4 of some seeds never has a summary to lie with)
+    "d0 +20 dB eager": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.d0_offset_db=20.0",
+                        "faults.byzantine.eager_channel=true"],
     "AP +3 m": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.ap_offset_m=3.0"],
     "replay": [f"faults.byzantine.robot={LIAR}", "faults.byzantine.replay=true"],
     # no lie: r4 keeps its channel summaries to itself. A filter refusing every lie of r4's loses
@@ -92,7 +96,7 @@ def report(res: dict[str, list[dict[str, object]]], out: Path, header: str) -> N
         honest = lie in HONEST
         named = sum(r["suspect_peers"] == ([] if honest else [LIAR]) for r in recs)
         named_txt = f"{named}/{len(recs)}"
-        if lie.startswith("d0"):  # a channel lie is sent only by a robot that has a summary to share
+        if lie == "d0 +20 dB":  # a channel lie is sent only by a robot that has a summary to share
             sent = [r for r in recs if r["seed"] in shared]
             named_txt += f" ({sum(r['suspect_peers'] == [LIAR] for r in sent)}/{len(sent)} that sent one)"
         others = sum(any(p != LIAR for p in _named(r)) for r in recs)

@@ -96,9 +96,10 @@ def test_a_byzantine_robot_shifts_its_ap_estimates_as_they_leave() -> None:
             assert abs(g.channel["ap0"].d0 - h.channel["ap0"].d0 - 20.0) < 1e-2  # type: ignore[index]
 
 
-def _named(lie: str, seed: int = 3, ticks: int = 200) -> dict[str, list[str]]:
+def _named(lie: str, seed: int = 3, ticks: int = 200, *more: str) -> dict[str, list[str]]:
     """Who named whom in a seeded offline run of scenarios/byzantine.yaml with r4 lying."""
-    sc = load_scenario(SCENARIOS / "byzantine.yaml", [f"seed={seed}", f"ticks={ticks}", "faults.byzantine.robot=r4", lie])
+    sc = load_scenario(SCENARIOS / "byzantine.yaml", [f"seed={seed}", f"ticks={ticks}", "faults.byzantine.robot=r4", lie,
+                                                      *more])
     return simulate(sc).suspects
 
 
@@ -122,3 +123,15 @@ def test_a_robot_withholding_its_channel_sends_none_and_is_not_named() -> None:
     assert any(g.channel for o in honest for g in o)  # there was something to withhold
     assert all(g.channel is None for o in out for g in o)
     assert [g.ap for o in out for g in o] == [g.ap for o in honest for g in o]  # the rest as it was
+
+
+# seed 1: r4's own AP posterior never gets tight enough (0.3 m std) for an honest robot to share
+# its channel, so the plain d0 lie never leaves it; named by tick EAGER_TICKS
+EAGER_TICKS = 300
+
+
+def test_an_eager_d0_liar_lies_where_an_honest_robot_would_share_nothing_and_is_named() -> None:
+    lie = "faults.byzantine.d0_offset_db=20.0"
+    assert _named(lie, 1, EAGER_TICKS) == {r: [] for r in ("r0", "r1", "r2", "r3", "r4")}
+    assert _named(lie, 1, EAGER_TICKS, "faults.byzantine.eager_channel=true") == {
+        "r0": ["r4"], "r1": ["r4"], "r2": ["r4"], "r3": ["r4"], "r4": []}
