@@ -95,39 +95,44 @@ def report_ap(res: dict[str, dict[str, Records]], out: Path, header: str) -> Non
 # ------------------------------------------------------------------ experiment 2
 def plot_vs_noise(res: dict[str, dict[str, Records]], out: Path) -> None:
     """Relative RMSE against the shadowing std (scenario names ``paper_noise_<N>db``), per variant."""
-    plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    noises = [int(n.removeprefix("paper_noise_").removesuffix("db")) for n in res]
+    plt, fig, ax, noises = _noise_figure(res)
     for label in next(iter(res.values())):
         for k, key in enumerate(("rmse_m", "rmse_final_m")):
             m = [np.mean(col(res[n][label], key)) for n in res]
             sd = [np.std(col(res[n][label], key)) for n in res]
             ax[k].errorbar(noises, m, yerr=sd, marker="o", capsize=3, label=label)
-    for k, title in enumerate(("all ticks >= warmup", "last 10 % of ticks")):
-        ax[k].set_xlabel("shadowing std [dB]")
-        ax[k].set_ylabel("relative RMSE [m] (Euclidean)")
-        ax[k].set_title(title)
-    ax[0].legend()
-    _save(plt, fig, out / "rmse_vs_noise.png")
+    _finish_noise(plt, fig, ax, ("all ticks >= warmup", "last 10 % of ticks"), "relative RMSE [m] (Euclidean)",
+                  out / "rmse_vs_noise.png")
 
 
 def plot_coverage_vs_noise(res: dict[str, dict[str, Records]], out: Path) -> None:
     """AP and relative 95 % coverage against the shadowing std, per variant, beside the target band."""
-    plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    noises = [int(n.removeprefix("paper_noise_").removesuffix("db")) for n in res]
+    plt, fig, ax, noises = _noise_figure(res)
     for label in next(iter(res.values())):
         for k, key in enumerate(("ap_cov95", "rel_cov95")):
             m = [np.nanmean([r.get(key, math.nan) for r in res[n][label]]) for n in res]
             if np.isfinite(m).any():
                 ax[k].plot(noises, m, marker="o", label=label)
-    for k, title in enumerate(("AP", "relative")):
-        ax[k].axhspan(*COVERAGE_TARGET, color="0.9", label="target")
-        ax[k].set_xlabel("shadowing std [dB]")
-        ax[k].set_ylabel("share of estimates whose 95 % ellipse holds the truth")
-        ax[k].set_title(title)
+    for a in ax:
+        a.axhspan(*COVERAGE_TARGET, color="0.9", label="target")
+    _finish_noise(plt, fig, ax, ("AP", "relative"), "share of estimates whose 95 % ellipse holds the truth",
+                  out / "coverage_vs_noise.png")
+
+
+def _noise_figure(res: dict[str, dict[str, Records]]) -> tuple[Any, Any, Any, list[int]]:
+    """Two panels and the shadowing std of each ``paper_noise_<N>db`` scenario in ``res``."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    return plt, fig, ax, [int(n.removeprefix("paper_noise_").removesuffix("db")) for n in res]
+
+
+def _finish_noise(plt: Any, fig: Any, ax: Any, titles: tuple[str, str], ylabel: str, path: Path) -> None:
+    for a, title in zip(ax, titles, strict=True):
+        a.set_xlabel("shadowing std [dB]")
+        a.set_ylabel(ylabel)
+        a.set_title(title)
     ax[0].legend()
-    _save(plt, fig, out / "coverage_vs_noise.png")
+    _save(plt, fig, path)
 
 
 def report_accuracy(res: dict[str, dict[str, Records]], out: Path, header: str) -> None:
