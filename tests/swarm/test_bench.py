@@ -79,3 +79,18 @@ def test_drawn_truth_is_seeded_inside_the_arena_and_a_valid_override() -> None:
         assert sc.arena.y[0] <= ap.position[1] <= sc.arena.y[1]
         assert DRAW_ETA_RANGE[0] <= ap.path_loss_exponent <= DRAW_ETA_RANGE[1]
     assert [ap.rssi_d0 for ap in drawn.access_points] == [ap.rssi_d0 for ap in sc.access_points]
+
+
+def test_bench_calibration_draws_the_truths_and_reports_both_oracles(tmp_path: Path) -> None:
+    res = _bench("calibration", "--trials", "1", "--ticks", "40", "--variants", "ours", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    folder = tmp_path / "calibration-t40"
+    table = (folder / "table.md").read_text()
+    for noise in (1, 2, 4, 6, 8):
+        for row in ("ours (bayes)", "oracle", "oracle, channel prior"):
+            assert f"| paper_noise_{noise}db | {row} |" in table
+    assert (folder / "coverage_vs_noise.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from swarm.scenario import load_scenario
+
+    run = load_scenario(folder / "runs" / "paper_noise_8db-t40-ours-s1-drawn" / "scenario.yaml")
+    assert run.access_points[0].position != (0.0, 0.0)  # drawn, not the sweep's mid-arena AP
