@@ -130,7 +130,7 @@ def drawn_truth(sc: Scenario, seed: int) -> list[str]:
     more often than 95 % of the time, so calibration is judged over truths the prior allows."""
     rng = np.random.default_rng([DRAW_SEED, seed])
     sets = []
-    for i, _ in enumerate(sc.access_points):
+    for i in range(len(sc.access_points)):
         x, y = rng.uniform(*sc.arena.x), rng.uniform(*sc.arena.y)
         eta = float(np.clip(rng.normal(*ETA_PRIOR), *DRAW_ETA_RANGE))
         sets += [f"access_points.{i}.position=[{x:.3f}, {y:.3f}]", f"access_points.{i}.path_loss_exponent={eta:.3f}"]

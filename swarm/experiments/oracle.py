@@ -102,8 +102,8 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1, channel: Channel = "know
             s = samples.get((rid, ap_id))
             if s is None:
                 continue
-            known = (Gaussian2(np.array([ap.rssi_d0, ap.path_loss_exponent]), KNOWN * np.eye(2))
-                     if channel == "known" else BASE_PRIOR)
+            beta = (Gaussian2(np.array([ap.rssi_d0, ap.path_loss_exponent]), KNOWN * np.eye(2))
+                    if channel == "known" else BASE_PRIOR)
             true_c = np.array(to_frame(start[rid], *ap.position))
             for t in eval_ticks:
                 n = int(np.searchsorted(s.ticks, t, side="right"))
@@ -111,13 +111,13 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1, channel: Channel = "know
                     continue
                 # the robot's own prior from the path so far (arena_prior), as the agent's
                 box = arena_prior(arena, start[rid][2], np.vstack([np.zeros((1, 2)), s.odom[:n]]))
-                post = ap_posterior(s.odom[:n], s.rssi[:n], _noise(sc, s, n), box, known,
+                post = ap_posterior(s.odom[:n], s.rssi[:n], _noise(sc, s, n), box, beta,
                                     grid=sc.agent.hgp.grid, levels=sc.agent.hgp.levels, model_choice=False)
                 fixes.setdefault((t, rid), {})[ap_id] = (post.mean, post.cov)
                 d = post.mean - true_c
                 ap_in.append(inside95(float(d[0]), float(d[1]), *_sym(post.cov)))
                 if t == eval_ticks[-1]:
-                    ap_err.append(float(np.linalg.norm(post.mean - true_c)))
+                    ap_err.append(float(np.linalg.norm(d)))
     odom = {(int(t), rid): (float(x), float(y)) for (rid, _), s in samples.items()
             for t, (x, y) in zip(s.ticks, s.odom, strict=True)}
     errs, final = [], []
@@ -134,9 +134,10 @@ def oracle_run(run: Path, sc: Scenario, every: int = 1, channel: Channel = "know
                 if fix is None:
                     continue
                 tx, ty = to_frame(start[i], *truth[(t, j)][:2])
-                e = math.hypot(fix.position[0] - tx, fix.position[1] - ty)
+                dx, dy = fix.position[0] - tx, fix.position[1] - ty
+                e = math.hypot(dx, dy)
                 errs.append(e)
-                rel_in.append(inside95(fix.position[0] - tx, fix.position[1] - ty, *_sym(np.array(fix.cov))))
+                rel_in.append(inside95(dx, dy, *_sym(np.array(fix.cov))))
                 if t >= final_from:
                     final.append(e)
     return {"rel_rmse_m": rmse(errs), "rel_rmse_final_m": rmse(final),

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from swarm.experiments import bench_report
-from swarm.experiments.bench_runs import spread
+from swarm.experiments.bench_runs import DRAW_ETA_RANGE, SCENARIOS, drawn_truth, spread
+from swarm.scenario import load_scenario
 
 
 def _bench(*args: str) -> subprocess.CompletedProcess[str]:
@@ -63,9 +64,6 @@ def test_spread_is_the_largest_pairwise_distance() -> None:
 
 
 def test_drawn_truth_is_seeded_inside_the_arena_and_a_valid_override() -> None:
-    from swarm.experiments.bench_runs import DRAW_ETA_RANGE, SCENARIOS, drawn_truth
-    from swarm.scenario import load_scenario
-
     path = SCENARIOS / "three_aps.yaml"
     sc = load_scenario(path)
     sets = drawn_truth(sc, 3)
@@ -90,7 +88,5 @@ def test_bench_calibration_draws_the_truths_and_reports_both_oracles(tmp_path: P
         for row in ("ours (bayes)", "oracle", "oracle, channel prior"):
             assert f"| paper_noise_{noise}db | {row} |" in table
     assert (folder / "coverage_vs_noise.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    from swarm.scenario import load_scenario
-
     run = load_scenario(folder / "runs" / "paper_noise_8db-t40-ours-s1-drawn" / "scenario.yaml")
     assert run.access_points[0].position != (0.0, 0.0)  # drawn, not the sweep's mid-arena AP
