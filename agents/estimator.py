@@ -90,6 +90,16 @@ DISCREPANCY_STD_DB = 5.0
 # robot standing still in iid fading fits 1.0-1.3 dB over 0.1 m: a 1 dB gate cost one its meeting).
 ROOM_FIELD_LENGTH_M = (0.05, 5.0)
 ROOM_FIELD_MIN_STD_DB = 1.5
+# ... or where enough of this robot's own verdicts so far said so: a robot that keeps to one room
+# flickers (multiroom: 42-58 % of its hyperparameter refits see a room-scale field, the one before
+# a wrong, sure AP posterior among the "no"s), while iid fading almost never does (the paper's
+# simulator: 0-3 %). The latest verdict alone let a flicker's "no" make a robot sure of an AP
+# metres off, and its channel summary then made its peers sure of it too.
+ROOM_SHARE = 1.0 / 3.0  # share of the own verdicts that say "building"
+ROOM_MIN_VERDICTS = 3  # hyperparameter refits before the share counts
+# ... of at least this many samples: before, the fit often stays at its start, a metre-long field
+# (the paper's simulator: 28-44 % "building" below 30 samples)
+ROOM_MIN_SAMPLES = 30
 MIX_MIN_WEIGHT = 0.01  # a residual model weighing less is left out of the mixture (not computed)
 BB_DRAWS, BB_SEED = 256, 0  # the Bayesian bootstrap of the model weights
 WEIGHT_MEMORY = 0.5  # share of the previous refit's model weights kept at each refit
@@ -151,8 +161,8 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     ``starts`` are kept. Each model's discrepancy spread (:func:`jackknife_spread`) is recomputed
     with its hyperparameters, else the previous one in ``spreads`` is kept, and added to its
     posterior. The models' room-scale discrepancy counts only where :func:`room_scale_field`, or
-    where the swarm says so (``swarm_room``: at least half of the robots' verdicts at this AP, see
-    ``AgentCore._swarm_room``).
+    where ``swarm_room`` (at least half of the robots' verdicts at this AP, see
+    ``AgentCore._swarm_room``, or this robot's own verdicts so far: ``RobotEstimator.room_verdict``).
     Pure: safe in a worker thread."""
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
     if not (swarm_room or room_scale_field(models, starts)):
@@ -425,6 +435,8 @@ class RobotEstimator:
         # set by the caller: whether the swarm's verdicts say ``ap``'s field is a building's
         self.swarm_room: Callable[[str], bool] = lambda ap: False
         self.frame_heading = 0.0
+        # per AP: (verdicts saying "building", verdicts) of the applied hyperparameter refits
+        self._verdicts: dict[str, tuple[int, int]] = {}
 
     @property
     def is_bayes(self) -> bool:
@@ -511,10 +523,16 @@ class RobotEstimator:
         return {ap: fit.hyper for ap, fit in self.bayes.items()}
 
     def room_verdict(self, ap: str) -> bool | None:
-        """This robot's own verdict on a building at ``ap`` from its latest fit (:func:`room_verdict`;
-        None before the first): True is what it tells its peers."""
+        """This robot's own verdict on a building at ``ap``: True where its latest fit says so
+        (:func:`room_verdict`) or ROOM_SHARE of its hyperparameter refits so far did, else the
+        latest fit's (None before the first). True is what it tells its peers."""
         fit = self.bayes.get(ap)
-        return None if fit is None else room_verdict(self.cfg.residuals, fit.hypers)
+        if fit is None:
+            return None
+        building, total = self._verdicts.get(ap, (0, 0))
+        if total >= ROOM_MIN_VERDICTS and building >= ROOM_SHARE * total:
+            return True
+        return room_verdict(self.cfg.residuals, fit.hypers)
 
     @property
     def models(self) -> dict[str, int]:
@@ -548,7 +566,7 @@ class RobotEstimator:
                                len(self.cfg.resolutions), prev.posterior.mode if prev else None,
                                self._rng(ap, n), self.cfg.max_fit_samples, hyper,
                                prev.spreads if prev else (), prev.weights if prev else None,
-                               self.swarm_room(ap))
+                               self.swarm_room(ap) or self.room_verdict(ap) is True)
         return fit_model, (self.cfg.kernel, self.cfg.mean, gp.X.copy(), gp.y.copy(), gp.hyper,
                            gp.mean_fn, self._rng(ap, n), 0, True, self.cfg.max_fit_samples)
 
@@ -591,6 +609,10 @@ class RobotEstimator:
         last[ap] = cpu_ms
         if isinstance(result, BayesFit):
             self.bayes[ap] = result
+            if job.hyper and job.start_n >= ROOM_MIN_SAMPLES:
+                building, total = self._verdicts.get(ap, (0, 0))
+                said = room_verdict(self.cfg.residuals, result.hypers) is True
+                self._verdicts[ap] = (building + said, total + 1)
         else:
             assert isinstance(result, tuple)  # fit_model's (hyper, mean function)
             self.gps[ap].apply(*result)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import itertools
 import math
+from concurrent.futures import Future
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -139,6 +141,34 @@ def test_the_swarm_verdict_opens_the_room_scale_discrepancy_where_the_own_fit_do
     assert np.linalg.det(told.posterior.cov) > 1.2 * np.linalg.det(alone.posterior.cov)
 
 
+def test_a_robot_remembers_its_own_building_verdicts() -> None:
+    """A third of the robot's hyperparameter refits of ROOM_MIN_SAMPLES or more (at least
+    ROOM_MIN_VERDICTS) saying "building" make its verdict "building" while the latest says "no";
+    earlier refits and posterior-only updates do not count."""
+    rng = np.random.default_rng(6)
+    X = np.cumsum(rng.normal(0.0, 0.1, (SAMPLES, 2)), axis=0)
+    y = D0 + ETA * log_distance(np.array([[1.5, 0.5]]), X)[0] + rng.normal(0.0, MULTIPATH_STD, SAMPLES)
+    room, iid = (Hyper(4.0, 1.0, 4.0),) * 2, (Hyper(4.0, 0.004, 4.0), Hyper(4.0, 1.0, 4.0))
+    base = fit_bayes(AUTO_MODELS, X, y, np.ones(SAMPLES), iid, BASE_PRIOR, PriorBox(np.zeros(2), np.array([3.0, 2.0])),
+                     16, 2, np.zeros(2), np.random.default_rng(0), None, refit_hyper=False)
+    est = estimator.RobotEstimator(EstimatorConfig(), ["ap0"], seed=1)
+
+    def verdict_after(hypers: tuple[Hyper, ...], n: int, hyper: bool = True) -> bool | None:
+        done: Future[tuple[object, float]] = Future()
+        done.set_result((replace(base, hypers=hypers), 0.0))
+        est._apply("ap0", estimator._Job(n, done, hyper))
+        return est.room_verdict("ap0")
+
+    assert verdict_after(room, 10) is True  # the latest fit says so
+    assert verdict_after(room, 20) is True
+    assert verdict_after(iid, 30) is False  # the two before 30 samples do not count
+    assert verdict_after(room, 35, hyper=False) is True and verdict_after(iid, 36, hyper=False) is False
+    assert verdict_after(room, 40) is True
+    assert verdict_after(iid, 50) is True  # 1 of 3 said "building"
+    assert verdict_after(iid, 60) is False  # 1 of 4
+    est.close()
+
+
 def test_a_room_scale_field_is_a_correlated_rbf_residual_of_a_few_decibels() -> None:
     """The iid fading of the paper's simulator fits millimetres, a path loss the basis missed a
     box-long field, a rendezvous robot standing still in iid fading 1.0-1.3 dB over 0.1 m: none
@@ -171,7 +201,7 @@ def _multiroom_coverage(tmp_path: Path, name: str, seed: int = 4) -> tuple[float
 def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 4 (300 ticks): behind walls a doorway looks like the AP, and without a
     discrepancy term the posterior is sure of it (AP / relative coverage 0.58 / 0.75 here); with
-    it, 0.63 / 0.86."""
+    it, 0.75 / 0.88."""
     ap, rel = _multiroom_coverage(tmp_path, "default")
     monkeypatch.setattr(estimator, "ROOM_FIELD_MIN_STD_DB", np.inf)  # never a room-scale field
     ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
@@ -183,12 +213,17 @@ def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, mo
 def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 6 (300 ticks): one robot's own fits keep saying "no building" while both
-    peers' say "building"; with their verdict its AP / relative coverage is 0.57 / 0.61 here,
-    without it 0.48 / 0.47."""
+    peers' say "building", and every robot's fits flicker. AP / relative coverage here: 0.66 /
+    0.79 by default; 0.54 / 0.55 without the peers' verdicts; 0.57 / 0.61 with only the latest
+    fit's verdict of each robot (no memory of its earlier ones)."""
     ap, rel = _multiroom_coverage(tmp_path, "votes", seed=6)
-    monkeypatch.setattr(AgentCore, "_swarm_room", lambda self, ap: False)
-    ap_alone, rel_alone = _multiroom_coverage(tmp_path, "alone", seed=6)
+    with monkeypatch.context() as m:
+        m.setattr(AgentCore, "_swarm_room", lambda self, ap: False)
+        ap_alone, rel_alone = _multiroom_coverage(tmp_path, "alone", seed=6)
+    monkeypatch.setattr(estimator, "ROOM_MIN_VERDICTS", 10**9)  # the latest verdict only
+    ap_latest, rel_latest = _multiroom_coverage(tmp_path, "latest", seed=6)
     assert ap > ap_alone + 0.05 and rel > rel_alone + 0.1
+    assert ap > ap_latest + 0.05 and rel > rel_latest + 0.1
 
 
 def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]], list[float]]:
