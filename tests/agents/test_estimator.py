@@ -152,6 +152,7 @@ def test_a_robot_remembers_its_own_building_verdicts() -> None:
     base = fit_bayes(AUTO_MODELS, X, y, np.ones(SAMPLES), iid, BASE_PRIOR, PriorBox(np.zeros(2), np.array([3.0, 2.0])),
                      16, 2, np.zeros(2), np.random.default_rng(0), None, refit_hyper=False)
     est = estimator.RobotEstimator(EstimatorConfig(), ["ap0"], seed=1)
+    m = estimator.ROOM_MIN_SAMPLES
 
     def verdict_after(hypers: tuple[Hyper, ...], n: int, hyper: bool = True) -> bool | None:
         done: Future[tuple[object, float]] = Future()
@@ -159,13 +160,13 @@ def test_a_robot_remembers_its_own_building_verdicts() -> None:
         est._apply("ap0", estimator._Job(n, done, hyper))
         return est.room_verdict("ap0")
 
-    assert verdict_after(room, 10) is True  # the latest fit says so
-    assert verdict_after(room, 20) is True
-    assert verdict_after(iid, 30) is False  # the two before 30 samples do not count
-    assert verdict_after(room, 35, hyper=False) is True and verdict_after(iid, 36, hyper=False) is False
-    assert verdict_after(room, 40) is True
-    assert verdict_after(iid, 50) is True  # 1 of 3 said "building"
-    assert verdict_after(iid, 60) is False  # 1 of 4
+    assert verdict_after(room, m - 20) is True  # the latest fit says so
+    assert verdict_after(room, m - 10) is True
+    assert verdict_after(iid, m) is False  # the two before ROOM_MIN_SAMPLES do not count
+    assert verdict_after(room, m + 5, hyper=False) is True and verdict_after(iid, m + 6, hyper=False) is False
+    assert verdict_after(room, m + 10) is True
+    assert verdict_after(iid, m + 20) is True  # 1 of 3 said "building"
+    assert verdict_after(iid, m + 30) is False  # 1 of 4
     est.close()
 
 
@@ -201,7 +202,7 @@ def _multiroom_coverage(tmp_path: Path, name: str, seed: int = 4) -> tuple[float
 def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 4 (300 ticks): behind walls a doorway looks like the AP, and without a
     discrepancy term the posterior is sure of it (AP / relative coverage 0.58 / 0.75 here); with
-    it, 0.75 / 0.88."""
+    it, 0.81 / 0.90."""
     ap, rel = _multiroom_coverage(tmp_path, "default")
     monkeypatch.setattr(estimator, "ROOM_FIELD_MIN_STD_DB", np.inf)  # never a room-scale field
     ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
@@ -213,8 +214,8 @@ def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, mo
 def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 6 (300 ticks): one robot's own fits keep saying "no building" while both
-    peers' say "building", and every robot's fits flicker. AP / relative coverage here: 0.66 /
-    0.79 by default; 0.54 / 0.55 without the peers' verdicts; 0.57 / 0.61 with only the latest
+    peers' say "building", and every robot's fits flicker. AP / relative coverage here: 0.63 /
+    0.77 by default; 0.50 / 0.50 without the peers' verdicts; 0.57 / 0.61 with only the latest
     fit's verdict of each robot (no memory of its earlier ones)."""
     ap, rel = _multiroom_coverage(tmp_path, "votes", seed=6)
     with monkeypatch.context() as m:
