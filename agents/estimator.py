@@ -91,10 +91,10 @@ DISCREPANCY_STD_DB = 5.0
 ROOM_FIELD_LENGTH_M = (0.05, 5.0)
 ROOM_FIELD_MIN_STD_DB = 1.5
 # ... or where enough of this robot's own verdicts so far said so: a robot that keeps to one room
-# flickers (multiroom: 43-59 % of its hyperparameter refits see a room-scale field, the one before
-# a wrong, sure AP posterior among the "no"s), while iid fading almost never does (the paper's
-# simulator: 0-1 %, from 60 samples on). The latest verdict alone let a flicker's "no" make a robot sure of an AP
-# metres off, and its channel summary then made its peers sure of it too.
+# flickers (multiroom: 43-59 % of its hyperparameter refits see a room-scale field), while iid
+# fading almost never does (the paper's simulator: 0-1 %, from 60 samples on). With the latest
+# verdict alone, a flicker's "no" made a robot sure of an AP metres off, and its channel summary
+# then made its peers sure of it too.
 ROOM_SHARE = 1.0 / 3.0  # share of the own verdicts that say "building"
 ROOM_MIN_VERDICTS = 3  # hyperparameter refits before the share counts
 # ... of at least this many samples: before, the fit often stays at its start, a metre-long field
