@@ -524,8 +524,9 @@ class RobotEstimator:
 
     def room_verdict(self, ap: str) -> bool | None:
         """This robot's own verdict on a building at ``ap``: True where its latest fit says so
-        (:func:`room_verdict`) or ROOM_SHARE of its hyperparameter refits so far did, else the
-        latest fit's (None before the first). True is what it tells its peers."""
+        (:func:`room_verdict`) or ROOM_SHARE of its hyperparameter refits of ROOM_MIN_SAMPLES or
+        more (at least ROOM_MIN_VERDICTS) did, else the latest fit's (None before the first). True
+        is what it tells its peers."""
         fit = self.bayes.get(ap)
         if fit is None:
             return None
