@@ -18,7 +18,10 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check swarm agents sim_world tests
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q tests
+	# the pure tests on both cores (a file per worker), then what spawns processes, opens zenoh
+	# sessions or reads measured CPU time, alone (pyproject.toml: markers)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m 'not integration and not serial' tests
+	$(BIN)/python -m pytest -q -m 'integration or serial' tests
 
 bench: $(STAMP)
 	$(BIN)/swarm bench core

@@ -172,6 +172,7 @@ def test_background_refit_applies_at_a_fixed_sample(background: bool) -> None:
     other.close()
 
 
+@pytest.mark.serial  # reads measured CPU time
 def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None:
     """Behind in real time: older senses are learnt (samples grow) but not estimated (counted)."""
     sc = _scenario("clock=realtime")
@@ -192,6 +193,7 @@ def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None
 
 
 
+@pytest.mark.serial  # reads measured CPU time
 def test_realtime_finish_looks_only_at_what_changed_and_equals_a_full_pass() -> None:
     """Real time at large N a peer gossips every k-th tick, and Eq. 11, the map alignment and
     the AP-claim check are redone only for the peers whose inputs changed (``incremental``). The

@@ -243,6 +243,7 @@ def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]
     return kinds, est.refit_cpu_ms
 
 
+@pytest.mark.serial  # reads measured CPU time
 def test_real_time_spends_its_refit_budget_on_posterior_updates() -> None:
     """Lockstep refits the hyperparameters every ``retrain_every`` samples. Real time refits them
     only once the samples have grown by REALTIME_HYPER_GROWTH; every other job is a posterior
@@ -258,6 +259,7 @@ def test_real_time_spends_its_refit_budget_on_posterior_updates() -> None:
         assert rt[b][0] >= estimator.REALTIME_HYPER_GROWTH * rt[a][0]
 
 
+@pytest.mark.serial  # reads measured CPU time
 @pytest.mark.parametrize("budget", [1.0, estimator.REALTIME_REFIT_MS_PER_SAMPLE])
 def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) -> None:
     """Each real-time job starts only once the account of its kind (REALTIME_HYPER_SHARE of the
@@ -279,6 +281,7 @@ def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) ->
     assert len(rt) > (5 if budget == estimator.REALTIME_REFIT_MS_PER_SAMPLE else 0)
 
 
+@pytest.mark.serial  # reads measured CPU time
 def test_real_time_first_refits_of_a_swarm_are_spread_over_the_burst_window() -> None:
     """50 agents that start together (50 robots on two cores: 0.3 ms a sample) first refit over
     consecutive samples, about as many at each; 3 robots (4 ms a sample) barely wait."""

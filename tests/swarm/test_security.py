@@ -24,6 +24,8 @@ from swarm.transport import Endpoints, free_tcp_locator, make_config, query_all
 from tests.conftest import SCENARIOS
 from tests.procs import wait_listening
 
+pytestmark = pytest.mark.serial  # real zenoh sessions on loopback ports: not beside other tests
+
 PAPER = SCENARIOS / "paper_3robots.yaml"
 KEYS = KeySpace("paper-3robots")
 JOIN_TIMEOUT_MS = 3000

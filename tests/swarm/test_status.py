@@ -14,6 +14,8 @@ import pytest
 
 from tests.conftest import SCENARIOS
 
+pytestmark = pytest.mark.serial  # real zenoh sessions on loopback ports: not beside other tests
+
 PAPER = str(SCENARIOS / "paper_3robots.yaml")
 EXPECTED = {("world", "w0"), ("logger", "l0"), ("agent", "r0"), ("agent", "r1"), ("agent", "r2")}
 

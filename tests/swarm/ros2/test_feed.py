@@ -16,6 +16,8 @@ from swarm.scenario import Scenario, load_scenario
 from swarm.transport import free_tcp_locator
 from tests.conftest import SCENARIOS
 
+pytestmark = pytest.mark.serial  # real zenoh sessions on loopback ports: not beside other tests
+
 WAIT_S = 30.0
 
 
