@@ -77,10 +77,14 @@ JACK_SCALE = 2.0
 # building's field over metres in ways neither the log-distance law nor a fitted residual can
 # tell from the AP's position; without a prior on that, the position comes out biased and sure of
 # itself (Brynjarsdottir & O'Hagan 2014; behind walls the doorway is where the AP seems to be).
-# A fixed squared-exponential covariance is added to the residual's when the AP is inferred. It
-# is not fitted: from the same readings it is confounded with the position (modularisation, Liu,
-# Bayarri & Berger 2009). Its length is a room's (2 m and 3 m held multiroom's AP less often: a
-# longer field looks like path loss), its std what held multiroom's walls (docs/RESULTS.md 0).
+# A fixed covariance is added to the residual's when the AP is inferred. It is not fitted: from
+# the same readings it is confounded with the position (modularisation, Liu, Bayarri & Berger
+# 2009). Its length is a room's (2 m and 3 m held multiroom's AP less often: a longer field looks
+# like path loss), its std what held multiroom's walls (docs/RESULTS.md 0). It is exponential
+# (Matérn 1/2), not squared-exponential: a wall is a step of a few dB within centimetres, which a
+# smooth field cannot bend to, so a robot in one room read its doorway's steps as the AP's near
+# field (multiroom seed 6: AP coverage 0.70 with the smooth term, 0.95 with this one).
+DISCREPANCY_KERNEL: KernelName = "matern12"
 DISCREPANCY_LENGTH_M = 1.5
 DISCREPANCY_STD_DB = 5.0
 # ... and only where the maximum-likelihood RBF residual says the world is a building: a field of
@@ -305,7 +309,7 @@ def _posterior(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, pri
                box: PriorBox, grid: int, levels: int) -> ApPosterior:
     K = kernel(m.kind, X, X, hyper.signal_var, hyper.length)
     if m.discrepancy_std_db > 0.0:
-        K += kernel("rbf", X, X, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
+        K += kernel(DISCREPANCY_KERNEL, X, X, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
     K[np.diag_indices(len(y))] += hyper.noise_var / w
     return ap_posterior(X, y, DenseNoise(K), box, prior, grid=grid, levels=levels)
 

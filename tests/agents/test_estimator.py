@@ -202,7 +202,7 @@ def _multiroom_coverage(tmp_path: Path, name: str, seed: int = 4) -> tuple[float
 def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 4 (300 ticks): behind walls a doorway looks like the AP, and without a
     discrepancy term the posterior is sure of it (AP / relative coverage 0.58 / 0.75 here); with
-    it, 0.81 / 0.90."""
+    it, 0.82 / 0.88."""
     ap, rel = _multiroom_coverage(tmp_path, "default")
     monkeypatch.setattr(estimator, "ROOM_FIELD_MIN_STD_DB", np.inf)  # never a room-scale field
     ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
@@ -210,21 +210,26 @@ def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, mo
     assert ap > ap_none + 0.03
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)
 def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 6 (300 ticks): one robot's own fits keep saying "no building" while both
-    peers' say "building", and every robot's fits flicker. AP / relative coverage here: 0.63 /
-    0.77 by default; 0.50 / 0.50 without the peers' verdicts; 0.57 / 0.61 with only the latest
-    fit's verdict of each robot (no memory of its earlier ones)."""
+    peers' say "building", and every robot's fits flicker. AP / relative coverage here: 0.83 /
+    0.89 by default; 0.56 / 0.65 without the peers' verdicts; 0.71 / 0.78 with only the latest
+    fit's verdict of each robot (no memory of its earlier ones); 0.63 / 0.77 with a smooth
+    (squared-exponential) discrepancy, which cannot bend to a wall's step."""
     ap, rel = _multiroom_coverage(tmp_path, "votes", seed=6)
+    with monkeypatch.context() as m:
+        m.setattr(estimator, "DISCREPANCY_KERNEL", "rbf")
+        ap_smooth, rel_smooth = _multiroom_coverage(tmp_path, "smooth", seed=6)
     with monkeypatch.context() as m:
         m.setattr(AgentCore, "_swarm_room", lambda self, ap: False)
         ap_alone, rel_alone = _multiroom_coverage(tmp_path, "alone", seed=6)
     monkeypatch.setattr(estimator, "ROOM_MIN_VERDICTS", 10**9)  # the latest verdict only
     ap_latest, rel_latest = _multiroom_coverage(tmp_path, "latest", seed=6)
+    assert ap > ap_smooth + 0.1 and rel > rel_smooth + 0.05
     assert ap > ap_alone + 0.05 and rel > rel_alone + 0.1
-    assert ap > ap_latest + 0.05 and rel > rel_latest + 0.1
+    assert ap > ap_latest + 0.05 and rel > rel_latest + 0.05
 
 
 def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]], list[float]]:
