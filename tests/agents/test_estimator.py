@@ -229,7 +229,7 @@ def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
     ap_latest, rel_latest = _multiroom_coverage(tmp_path, "latest", seed=6)
     assert ap > ap_smooth + 0.1 and rel > rel_smooth + 0.05
     assert ap > ap_alone + 0.05 and rel > rel_alone + 0.1
-    assert ap > ap_latest + 0.05 and rel > rel_latest + 0.05
+    assert ap > ap_latest + 0.05 and rel > rel_latest + 0.1
 
 
 def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]], list[float]]:
