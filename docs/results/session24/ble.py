@@ -1,11 +1,18 @@
-import sys, json, glob, statistics
+import glob
+import json
+import statistics
+import sys
+
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
 from pathlib import Path
+
 import numpy as np
 import patch
+
+from swarm.experiments.replay import ap_errors, radius95, rel_errors, replay, replay_scenario, scores
+from swarm.recordings import read_aps, read_starts
 from swarm.scenario import parse_scenario
-from swarm.recordings import read_starts, read_aps
-from swarm.experiments.replay import replay_scenario, replay, scores, ap_errors, rel_errors, radius95
+
 variant = sys.argv[1]
 patch.apply(variant)
 D = Path("tests/data/ble-tracks")
@@ -15,5 +22,6 @@ starts, aps = read_starts(D / "starts.csv"), read_aps(D / "aps.csv")
 res = replay(sc)
 s = scores(res, starts, aps)
 for name, rows in (("ap", ap_errors(res, starts, aps)), ("rel", rel_errors(res, starts))):
-    s[name + "_radius_over_error"] = statistics.median(radius95(c) for *_, c in rows) / statistics.median(float(np.linalg.norm(e)) for *_, e, _ in rows)
+    radius = statistics.median(radius95(c) for *_, c in rows)
+    s[name + "_radius_over_error"] = radius / statistics.median(float(np.linalg.norm(e)) for *_, e, _ in rows)
 print(json.dumps({"variant": variant} | s), flush=True)
