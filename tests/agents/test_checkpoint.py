@@ -77,7 +77,7 @@ def test_a_recovered_tick_asked_again_is_estimated_but_not_learnt_twice() -> Non
     assert core.on_sense(s) is g  # and again: idempotent
 
 
-@pytest.mark.serial  # reads measured CPU time
+@pytest.mark.usefixtures("modelled_cpu")
 def test_a_resumed_real_time_core_goes_on_refitting(tmp_path: Path) -> None:
     """A real-time agent resumed from its checkpoint has no refit cost of its own yet (its one
     refit was the checkpoint's posterior): its schedule goes on all the same."""

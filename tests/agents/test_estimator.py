@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 from agents import estimator
 from agents.core import AgentCore
@@ -234,7 +233,7 @@ def test_the_swarms_verdict_widens_where_a_robots_own_room_hides_the_walls(
 
 def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]], list[float]]:
     """(start sample, hyperparameter refit?) of every job of one AP, and the jobs' worker CPU, over
-    140 samples of a random walk in the log-distance law (inline refits)."""
+    140 samples of a random walk in the log-distance law (inline refits, modelled CPU)."""
     est = estimator.RobotEstimator(EstimatorConfig(), ["ap0"], seed=1, deterministic=deterministic)
     est.refit_budget_ms = budget_ms
     rng = np.random.default_rng(2)
@@ -248,7 +247,12 @@ def _kinds(deterministic: bool, budget_ms: float) -> tuple[list[tuple[int, bool]
     return kinds, est.refit_cpu_ms
 
 
-@pytest.mark.serial  # reads measured CPU time
+def test_timed_reads_the_cpu_of_the_thread_that_ran_the_job() -> None:
+    result, cpu_ms = estimator._timed(lambda n: sum(k * k for k in range(n)), 200_000)
+    assert result == sum(k * k for k in range(200_000)) and cpu_ms > 0.0
+
+
+@pytest.mark.usefixtures("modelled_cpu")
 def test_real_time_spends_its_refit_budget_on_posterior_updates() -> None:
     """Lockstep refits the hyperparameters every ``retrain_every`` samples. Real time refits them
     only once the samples have grown by REALTIME_HYPER_GROWTH; every other job is a posterior
@@ -256,23 +260,21 @@ def test_real_time_spends_its_refit_budget_on_posterior_updates() -> None:
     lock, _ = _kinds(True, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
     assert [n for n, h in lock if h] == list(range(10, 141, 10))
     assert all(not h for n, h in lock if n % 10)
-    with threadpool_limits(1):  # as in an agent: the worker's CPU is its own thread's
-        rt, _ = _kinds(False, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
+    rt, _ = _kinds(False, estimator.REALTIME_REFIT_MS_PER_SAMPLE)
     hyper = [k for k, (_, h) in enumerate(rt) if h]
     assert hyper[0] == 0 and len(hyper) >= 2 and len(rt) > 2 * len(hyper)
     for a, b in itertools.pairwise(hyper):
         assert rt[b][0] >= estimator.REALTIME_HYPER_GROWTH * rt[a][0]
 
 
-@pytest.mark.serial  # reads measured CPU time
+@pytest.mark.usefixtures("modelled_cpu")
 @pytest.mark.parametrize("budget", [1.0, estimator.REALTIME_REFIT_MS_PER_SAMPLE])
 def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) -> None:
     """Each real-time job starts only once the account of its kind (REALTIME_HYPER_SHARE of the
     budget for hyperparameter refits, the rest for posterior updates) pays for the jobs of that
     kind before it plus one more at the last one's cost: on a budget that pays for a refit in a
     few hundred samples (50 robots on two cores) the run's last refit is not paid after it."""
-    with threadpool_limits(1):
-        rt, cpu = _kinds(False, budget)
+    rt, cpu = _kinds(False, budget)
     # the first refit waits a seed-dependent part of the first-fit spread
     spread = math.ceil(estimator.FIRST_FIT_MS_ESTIMATE / (estimator.FIRST_FIT_BURST * budget))
     assert rt[0][0] == 10 + 1 % spread  # seed 1, the first AP
@@ -286,7 +288,6 @@ def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) ->
     assert len(rt) > (5 if budget == estimator.REALTIME_REFIT_MS_PER_SAMPLE else 0)
 
 
-@pytest.mark.serial  # reads measured CPU time
 def test_real_time_first_refits_of_a_swarm_are_spread_over_the_burst_window() -> None:
     """50 agents that start together (50 robots on two cores: 0.3 ms a sample) first refit over
     consecutive samples, about as many at each; 3 robots (4 ms a sample) barely wait."""
