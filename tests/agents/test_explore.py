@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from agents.core import AgentCore
 from agents.explore import (
@@ -101,8 +100,9 @@ def test_a_way_that_stalled_nearby_is_not_chosen_again_and_far_stalls_do_not_cou
     assert open_ways(pose, goals, around).all()
 
 
-@pytest.mark.parametrize("background", [False, True])
-def test_explore_in_lockstep_gives_the_same_commands_with_or_without_the_worker(background: bool) -> None:
+def test_explore_in_lockstep_gives_the_same_commands_with_or_without_the_worker() -> None:
+    """The planner on the refit worker and inline: the same commands and goals, tick by tick
+    (inline twice would only repeat the same computation)."""
     def run(bg: bool) -> tuple[list[tuple[float, float]], list[object]]:
         core = AgentCore("r0", _scenario("agent.behavior=explore"), background=bg)
         rng = np.random.default_rng(3)
@@ -116,6 +116,6 @@ def test_explore_in_lockstep_gives_the_same_commands_with_or_without_the_worker(
         return cmds, goals
 
     ref = run(False)
-    assert run(background) == ref
+    assert run(True) == ref
     planned = {g for g in ref[1][60:] if g is not None}
     assert len(planned) >= 3  # the planner was asked again and again, and its goals were taken
