@@ -9,10 +9,11 @@ import pytest
 
 from agents import estimator
 
-# A modelled worker CPU per sample of a job (about what one residual model costs here, RESULTS 8):
-# tests of the real-time refit schedule must not depend on how busy the machine is (a loaded CI
-# machine's hyperthreads made the measured costs several times these, and the schedule rightly
-# refitted less).
+# A modelled worker CPU of a job: a fixed part (a hyperparameter refit's restarts) plus a part per
+# sample, about what one AP costs here (RESULTS 8; FIRST_FIT_MS_ESTIMATE). Tests of the real-time
+# refit schedule must not depend on how busy the machine is: on a loaded CI machine a first fit
+# took 126 ms, and the schedule rightly refitted less than the test asked for.
+MODEL_HYPER_MS = 40.0
 MODEL_HYPER_MS_PER_SAMPLE = 0.8
 MODEL_POST_MS_PER_SAMPLE = 0.25
 
@@ -20,8 +21,10 @@ MODEL_POST_MS_PER_SAMPLE = 0.25
 def _modelled_timed(fn: Callable[..., object], *args: object) -> tuple[object, float]:
     """``estimator._timed`` with a cost that depends only on the job: its kind and its samples."""
     bound = inspect.signature(fn).bind(*args).arguments
-    per_sample = MODEL_HYPER_MS_PER_SAMPLE if bound.get("refit_hyper", True) else MODEL_POST_MS_PER_SAMPLE
-    return fn(*args), per_sample * len(bound["X"])
+    n = len(bound["X"])
+    if bound.get("refit_hyper", True):
+        return fn(*args), MODEL_HYPER_MS + MODEL_HYPER_MS_PER_SAMPLE * n
+    return fn(*args), MODEL_POST_MS_PER_SAMPLE * n
 
 
 @pytest.fixture
