@@ -192,6 +192,7 @@ class AgentCore:
         self._blocked: deque[Blocked] = deque(maxlen=BLOCKED_MEMORY)  # explore: the ways driven in vain
         self._push: tuple[float, float, int] | None = None  # (x, y) driving forward from, ticks since
         self._detour_until = -1  # rendezvous: explore until this tick (the way was blocked)
+        self._held = False  # rendezvous: met and blocked on the way in: standing still while met
         self.ignored = 0  # duplicate / out-of-order messages
         self.skipped = 0  # real-time ticks learnt from but not estimated (the agent was behind)
         self.recovered = 0  # samples fetched from the world's history after a restart
@@ -830,11 +831,22 @@ class AgentCore:
             rel = [(n.x - self.pose[0], n.y - self.pose[1], np.array(n.cov)) for n in neighbors.values()]
             if self.tick < self._detour_until or (rel and meeting(rel) == "unsure"):
                 # the others seem near, but who knows (or the way is blocked): sharpen the estimates
+                self._held = False
                 lin, ang = self._explore()
             else:
                 self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, rel)
-                if self._pushing_in_vain(lin):
-                    self._detour_until = self.tick + DETOUR_TICKS
+                self._held &= self.walk.converged
+                if self._held:
+                    lin, ang = 0.0, 0.0
+                elif self._pushing_in_vain(lin):
+                    # met, closing in, and a neighbour stands on the meeting point: this is as close
+                    # as it gets, so stand still (a detour here drove corner seed 1's met robots
+                    # 0.5 m apart again); not met: the way is blocked, explore around it
+                    if self.walk.converged:
+                        self._held = True
+                        lin, ang = 0.0, 0.0
+                    else:
+                        self._detour_until = self.tick + DETOUR_TICKS
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
         return lin, ang

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.behaviors import MotionLimits, WalkState, go_to, meeting, random_walk, rendezvous
+from agents.behaviors import MEET_TOLERANCE_M, MotionLimits, WalkState, go_to, meeting, random_walk, rendezvous
 from swarm.experiments.offline import simulate
 from swarm.messages import Truth
 from swarm.scenario import load_scenario
@@ -81,11 +81,14 @@ def _spread(t: Truth) -> float:
 
 
 def test_rendezvous_meets_using_only_hgp_rl_estimates() -> None:
-    sc = load_scenario(SCENARIOS / "rendezvous.yaml")
+    """Corner seed 1: the robots met (0.18 m apart at tick 500), and one closing in on the meeting
+    point pushed against a neighbour standing on it, took that for a blocked way and explored:
+    0.53 m apart at the end. A met robot blocked on its way in stands still."""
+    sc = load_scenario(SCENARIOS / "rendezvous.yaml", ["seed=1"])
     run = simulate(sc)
     first, last = _spread(run.truth[0]), _spread(run.truth[-1])
     assert first > 2.5
-    assert last < 0.25 * first, (first, last)
+    assert last < MEET_TOLERANCE_M and last < 0.25 * first, (first, last)
     assert run.rejected_cmds == 0
 
 
