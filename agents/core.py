@@ -836,17 +836,16 @@ class AgentCore:
             else:
                 self.walk, lin, ang = rendezvous(self.walk, self.pose, self.motion_rng, self.limits, rel)
                 self._held &= self.walk.converged
-                if self._held:
-                    lin, ang = 0.0, 0.0
-                elif self._pushing_in_vain(lin):
+                if not self._held and self._pushing_in_vain(lin):
                     # met, closing in, and a neighbour stands on the meeting point: this is as close
                     # as it gets, so stand still (a detour here drove corner seed 1's met robots
                     # 0.5 m apart again); not met: the way is blocked, explore around it
                     if self.walk.converged:
                         self._held = True
-                        lin, ang = 0.0, 0.0
                     else:
                         self._detour_until = self.tick + DETOUR_TICKS
+                if self._held:
+                    lin, ang = 0.0, 0.0
         else:
             self.walk, lin, ang = random_walk(self.walk, self.pose, self.motion_rng, self.limits)
         return lin, ang
