@@ -126,8 +126,9 @@ def test_a_robot_withholding_its_channel_sends_none_and_is_not_named() -> None:
 
 
 # seed 1: r4's own AP posterior never gets tight enough (0.3 m std) for an honest robot to share
-# its channel, so the plain d0 lie never leaves it; named by tick EAGER_TICKS
-EAGER_TICKS = 300
+# its channel, so the plain d0 lie never leaves it; the eager one is named by every honest robot at
+# tick 59 here, and over the same window the plain one by nobody
+EAGER_TICKS = 100
 
 
 def test_an_eager_d0_liar_lies_where_an_honest_robot_would_share_nothing_and_is_named() -> None:

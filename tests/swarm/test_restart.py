@@ -128,12 +128,9 @@ def _kill(proc: subprocess.Popen[str], role: str) -> None:
 
 @pytest.mark.integration
 @pytest.mark.timeout(400)
-def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tmp_path: Path) -> None:
-    ticks = 300
-    clean = tmp_path / "clean"
-    res = subprocess.run([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(clean), "--quiet",
-                          "--set", f"ticks={ticks}"], capture_output=True, text=True, timeout=300, check=False)
-    assert res.returncode == 0, res.stderr
+def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tmp_path: Path, paper_run: Path) -> None:
+    ticks = 300  # the clean run's (paper_run: the paper scenario as it is)
+    clean = paper_run
     out = tmp_path / "crash"
     journal = out / "checkpoints" / "world.jsonl"
     with _launched("--out", str(out), "--set", f"ticks={ticks}") as proc:

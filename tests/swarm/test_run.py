@@ -31,13 +31,9 @@ def _run(out: Path, *sets: str, timeout: float = 400) -> subprocess.CompletedPro
     return subprocess.run(args, capture_output=True, text=True, timeout=timeout, check=False)
 
 
-@pytest.fixture(scope="module")
-def short_run(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("run") / "r"
-    res = _run(out)  # the paper scenario as README command 1 runs it: 300 ticks, seed 7
-    assert res.returncode == 0, res.stderr + res.stdout
-    assert "relative RMSE" in res.stdout
-    return out
+@pytest.fixture
+def short_run(paper_run: Path) -> Path:
+    return paper_run  # the paper scenario as README command 1 runs it: 300 ticks, seed 7
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

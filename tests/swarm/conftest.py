@@ -1,0 +1,25 @@
+"""Shared fixtures of the runtime tests."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SCENARIOS
+
+PAPER = SCENARIOS / "paper_3robots.yaml"
+
+
+@pytest.fixture(scope="session")
+def paper_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run of README command 1 (the paper scenario: 300 ticks, seed 7, distributed lockstep),
+    made once for the session: the tests that need a clean run read it, and none writes to it."""
+    out = tmp_path_factory.mktemp("paper") / "run"
+    res = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet"],
+                         capture_output=True, text=True, timeout=400, check=False)
+    assert res.returncode == 0, res.stderr + res.stdout
+    assert "relative RMSE" in res.stdout
+    return out
