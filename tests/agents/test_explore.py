@@ -100,6 +100,10 @@ def test_a_way_that_stalled_nearby_is_not_chosen_again_and_far_stalls_do_not_cou
     assert open_ways(pose, goals, around).all()
 
 
+# the planner sets new goals at ticks 93, 97 and 141 of this walk: each compared on both paths
+EXPLORE_TICKS = 150
+
+
 def test_explore_in_lockstep_gives_the_same_commands_with_or_without_the_worker() -> None:
     """The planner on the refit worker and inline: the same commands and goals, tick by tick
     (inline twice would only repeat the same computation)."""
@@ -107,7 +111,7 @@ def test_explore_in_lockstep_gives_the_same_commands_with_or_without_the_worker(
         core = AgentCore("r0", _scenario("agent.behavior=explore"), background=bg)
         rng = np.random.default_rng(3)
         cmds, goals = [], []
-        for k in range(240):
+        for k in range(EXPLORE_TICKS):
             core.on_sense(_sense(k, rng))
             _, cmd = core.finish(k)
             cmds.append((cmd.linear, cmd.angular))
