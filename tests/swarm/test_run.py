@@ -292,8 +292,10 @@ def test_viewer_url_streams_the_logger_and_the_agents_maps_live(tmp_path: Path) 
     port = free_tcp_locator().rsplit(":", 1)[1]
     live = tmp_path / "live.rrd"
     rerun = str(Path(sys.executable).parent / "rerun")
+    # its own process group: the ``rerun`` script runs the viewer binary as a child, which outlived
+    # a terminate() of the script alone
     server = subprocess.Popen([rerun, "--port", port, "--save", str(live)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+                              stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         res = subprocess.run(
             [sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(tmp_path / "v"), "--quiet",
@@ -301,7 +303,7 @@ def test_viewer_url_streams_the_logger_and_the_agents_maps_live(tmp_path: Path) 
             capture_output=True, text=True, timeout=300, check=False)
         assert res.returncode == 0, res.stderr
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a stream saved by the viewer has no footer
