@@ -5,11 +5,11 @@ per seed (coverage before / after, mean squared Mahalanobis distance, median are
 import json, math, sys
 from pathlib import Path
 import numpy as np
+sys.path.insert(0, str(Path(__file__).parent))
+from joint import scenarios  # noqa: E402
 from agents.estimation.relative import inside95
-from swarm.experiments.bench_runs import drawn_truth
 from swarm.experiments.offline import simulate
 from swarm.frames import to_frame
-from swarm.scenario import load_scenario
 
 def sqrtm2(P):
     w, V = np.linalg.eigh(P)
@@ -22,13 +22,7 @@ def shrink(S, P):
     M = (V * np.clip(w, 0.0, 1.0)) @ V.T
     return h @ M @ hi
 
-scen, seeds = Path(sys.argv[1]), [int(s) for s in sys.argv[2].split(",")]
-drawn = "--drawn" in sys.argv[3:]
-for seed in seeds:
-    sets = [f"seed={seed}"]
-    if drawn:
-        sets += drawn_truth(load_scenario(scen, sets), seed)
-    sc = load_scenario(scen, sets)
+for seed, sc in scenarios():
     cap = {}
     def on_tick(t, cores):
         for rid, c in cores.items():
@@ -73,5 +67,5 @@ for seed in seeds:
             errs.append(math.hypot(dx, dy))
             from agents.estimation.relative import mahalanobis2
             d2o.append(mahalanobis2(dx, dy, C[0,0], C[0,1], C[1,1])); d2n.append(mahalanobis2(dx, dy, Cn[0,0], Cn[0,1], Cn[1,1])); ar.append(math.sqrt(np.linalg.det(Cn)/np.linalg.det(C)))
-    print(json.dumps({"scen": scen.stem, "seed": seed, "n": len(old), "rel_cov_old": round(float(np.mean(old)), 4),
+    print(json.dumps({"scen": sc.name, "seed": seed, "n": len(old), "rel_cov_old": round(float(np.mean(old)), 4),
                       "rel_cov_new": round(float(np.mean(new)), 4), "d2_old": round(float(np.mean(d2o)),3), "d2_new": round(float(np.mean(d2n)),3), "area": round(float(np.median(ar)),3), "rmse": round(float(np.sqrt(np.mean(np.square(errs)))), 3)}), flush=True)

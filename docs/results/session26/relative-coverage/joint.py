@@ -82,14 +82,19 @@ def region(ci, cj, R, pj, rhat, dep):
     d2 = np.einsum("ni,ij,nj->n", D, np.linalg.inv(S), D)
     return wquant(d2, W, 0.95) / Q95 * S, (W @ r)
 
-def main() -> None:
+def scenarios():
+    """``(seed, scenario)`` for the command line ``SCENARIO SEEDS [--drawn]`` (--drawn: each seed
+    draws its AP and exponent, as the calibration bench does)."""
     scen, seeds = Path(sys.argv[1]), [int(s) for s in sys.argv[2].split(",")]
-    drawn = "--drawn" in sys.argv[3:]
     for seed in seeds:
         sets = [f"seed={seed}"]
-        if drawn:
+        if "--drawn" in sys.argv[3:]:
             sets += drawn_truth(load_scenario(scen, sets), seed)
-        sc = load_scenario(scen, sets)
+        yield seed, load_scenario(scen, sets)
+
+
+def main() -> None:
+    for seed, sc in scenarios():
         warm = sc.metrics.warmup_ticks
         ap0 = sc.access_points[0].id
         clouds = {}
@@ -132,7 +137,7 @@ def main() -> None:
                         res["joint_mean"].append(inside95(ex, ey, S2[0, 0], S2[0, 1], S2[1, 1]))
                         err_jm.append(math.hypot(ex, ey))
                 err_eq11.append(math.hypot(dx, dy))
-        rec = {"scen": scen.stem, "seed": seed, "n": len(res["eq11"])}
+        rec = {"scen": sc.name, "seed": seed, "n": len(res["eq11"])}
         rec |= {k: round(float(np.mean(v)), 4) for k, v in res.items()}
         rec |= {"rmse_eq11": round(float(np.sqrt(np.mean(np.square(err_eq11)))), 3),
                 "rmse_joint_mean": round(float(np.sqrt(np.mean(np.square(err_jm)))), 3)}

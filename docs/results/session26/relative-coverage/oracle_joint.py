@@ -7,23 +7,15 @@ import json, math, sys, tempfile
 from pathlib import Path
 import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
-from joint import region, wquant  # noqa: E402
+from joint import region, scenarios  # noqa: E402
 from agents.estimation.ap_posterior import BASE_PRIOR, ap_posterior, arena_prior
 from agents.estimation.relative import FrameView, inside95, locate_neighbor
-from swarm.experiments.bench_runs import drawn_truth
 from swarm.experiments.offline import simulate
 from swarm.experiments.oracle import _noise, load_samples
 from swarm.frames import to_frame
-from swarm.scenario import load_scenario
 
 EVERY = 10
-scen, seeds = Path(sys.argv[1]), [int(s) for s in sys.argv[2].split(",")]
-drawn = "--drawn" in sys.argv[3:]
-for seed in seeds:
-    sets = [f"seed={seed}"]
-    if drawn:
-        sets += drawn_truth(load_scenario(scen, sets), seed)
-    sc = load_scenario(scen, sets)
+for seed, sc in scenarios():
     out = Path(tempfile.mkdtemp())
     simulate(sc, out)
     samples, truth = load_samples(out, sc)
@@ -76,7 +68,7 @@ for seed in seeds:
                     ex, ey = mean[0] - tx, mean[1] - ty
                     res["joint_mean"].append(inside95(ex, ey, S2[0, 0], S2[0, 1], S2[1, 1]))
                     ejm.append(math.hypot(ex, ey))
-    rec = {"scen": scen.stem, "seed": seed, "n": len(res["eq11"]), "ap": round(float(np.mean(ap_in)), 4)}
+    rec = {"scen": sc.name, "seed": seed, "n": len(res["eq11"]), "ap": round(float(np.mean(ap_in)), 4)}
     rec |= {k: round(float(np.mean(v)), 4) for k, v in res.items()}
     rec |= {"rmse_eq11": round(float(np.sqrt(np.mean(np.square(e11)))), 3),
             "rmse_joint_mean": round(float(np.sqrt(np.mean(np.square(ejm)))), 3)}
