@@ -19,6 +19,7 @@ import pytest
 
 from swarm.history import sense_history
 from swarm.keys import KeySpace
+from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
 
 PAPER = str(SCENARIOS / "paper_3robots.yaml")
@@ -129,8 +130,8 @@ def _kill(proc: subprocess.Popen[str], role: str) -> None:
 @pytest.mark.integration
 @pytest.mark.timeout(400)
 def test_world_and_logger_sigkilled_in_lockstep_resume_and_change_no_estimate(tmp_path: Path, paper_run: Path) -> None:
-    ticks = 300  # the clean run's (paper_run: the paper scenario as it is)
     clean = paper_run
+    ticks = load_scenario(clean / "scenario.yaml").ticks
     out = tmp_path / "crash"
     journal = out / "checkpoints" / "world.jsonl"
     with _launched("--out", str(out), "--set", f"ticks={ticks}") as proc:

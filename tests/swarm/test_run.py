@@ -16,24 +16,13 @@ from pathlib import Path
 import pytest
 
 from swarm.logger import BACKLOG_BYTES_PER_CHANNEL
-from tests.conftest import SCENARIOS
+from tests.swarm.conftest import PAPER as PAPER_YAML
+from tests.swarm.conftest import run_paper
 
 pytestmark = pytest.mark.integration
-PAPER = str(SCENARIOS / "paper_3robots.yaml")
+PAPER = str(PAPER_YAML)
 FILES = ["endpoint", "scenario.yaml", "truth.csv", "sense.csv", "estimates.csv", "ap_estimates.csv",
          "summary.json", "recording.rrd"]
-
-
-def _run(out: Path, *sets: str, timeout: float = 400) -> subprocess.CompletedProcess[str]:
-    args = [sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet"]
-    for s in sets:
-        args += ["--set", s]
-    return subprocess.run(args, capture_output=True, text=True, timeout=timeout, check=False)
-
-
-@pytest.fixture
-def short_run(paper_run: Path) -> Path:
-    return paper_run  # the paper scenario as README command 1 runs it: 300 ticks, seed 7
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -75,32 +64,32 @@ def _independent_metrics(run: Path, warm: int, ticks: int) -> dict[str, float]:
             "rel_coverage": len(sq) / n_triples, "ap_ale_mean_m": sum(ale.values()) / len(ale)}
 
 
-def test_run_writes_every_file_and_summary_matches_recompute(short_run: Path) -> None:
+def test_run_writes_every_file_and_summary_matches_recompute(paper_run: Path) -> None:
     for f in FILES:
-        assert (short_run / f).exists(), f
-    assert re.fullmatch(r"tcp/127\.0\.0\.1:\d+\n", (short_run / "endpoint").read_text())
-    summary = json.loads((short_run / "summary.json").read_text())
+        assert (paper_run / f).exists(), f
+    assert re.fullmatch(r"tcp/127\.0\.0\.1:\d+\n", (paper_run / "endpoint").read_text())
+    summary = json.loads((paper_run / "summary.json").read_text())
     for key in ["scenario", "seed", "ticks", "ticks_completed", "robots", "rel_rmse_m", "rel_rmse_final_m",
                 "rel_coverage", "rel_rmse_per_robot_m", "ap_ale_m", "ap_ale_mean_m", "hgp_ms", "cycle_ms",
                 "gossip_bytes_mean", "messages", "deadline_misses", "wall_s"]:
         assert key in summary, key
     assert summary["ticks_completed"] == 300
-    ours = _independent_metrics(short_run, 30, 300)
+    ours = _independent_metrics(paper_run, 30, 300)
     for k, v in ours.items():
         assert summary[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
     # every tick of truth, one row per robot
-    assert len(_rows(short_run / "truth.csv")) == 300 * 3
+    assert len(_rows(paper_run / "truth.csv")) == 300 * 3
     assert summary["gossip_bytes_mean"] <= 300  # one AP with covariance and channel summary
     for key in ("ap_coverage95", "rel_coverage95"):
         assert 0.0 <= summary[key] <= 1.0, key
     assert summary["messages"]["rejected"] == 0
     # the agents came from the fork server (swarm/forkserver.py), the launcher's subreaper children
-    assert json.loads((short_run / "logs" / "launcher.stats.json").read_text())["forkserver"] == "used"
+    assert json.loads((paper_run / "logs" / "launcher.stats.json").read_text())["forkserver"] == "used"
     # swarm run's agents are batch tasks (README "What an agent does when it falls behind")
     for rid in ("r0", "r1", "r2"):
-        assert json.loads((short_run / "logs" / f"agent-{rid}.stats.json").read_text())["sched"] == "batch"
+        assert json.loads((paper_run / "logs" / f"agent-{rid}.stats.json").read_text())["sched"] == "batch"
     # the logger's backlog, bounded by bytes per channel (README "The logger loses nothing")
-    logger = json.loads((short_run / "logs" / "logger.stats.json").read_text())
+    logger = json.loads((paper_run / "logs" / "logger.stats.json").read_text())
     assert set(logger["backlog_bound_bytes"]) == {"truth", "sense", "end", "estimate"}
     assert all(0 < b <= BACKLOG_BYTES_PER_CHANNEL for b in logger["backlog_bound_bytes"].values())
     assert logger["backlogged_turns"] >= 0
@@ -121,10 +110,10 @@ def _mean_error_by_tick(run: Path) -> dict[int, float]:
     return {t: sum(v) / len(v) for t, v in by_tick.items()}
 
 
-def test_relative_error_small_and_decreasing(short_run: Path) -> None:
-    summary = json.loads((short_run / "summary.json").read_text())
+def test_relative_error_small_and_decreasing(paper_run: Path) -> None:
+    summary = json.loads((paper_run / "summary.json").read_text())
     assert summary["rel_coverage"] > 0.9
-    err = _mean_error_by_tick(short_run)
+    err = _mean_error_by_tick(paper_run)
     windows = [(30, 120), (120, 210), (210, 300)]  # thirds after the metrics warmup
     means = [sum(err[t] for t in range(a, b)) / (b - a) for a, b in windows]
     assert max(means) < 3.2  # well below the arena's size (3.2 m x 2 m)
@@ -134,30 +123,30 @@ def test_relative_error_small_and_decreasing(short_run: Path) -> None:
     assert summary["rel_rmse_final_m"] < summary["rel_rmse_m"]
 
 
-def test_distributed_run_equals_the_in_process_oracle(short_run: Path, tmp_path: Path) -> None:
+def test_distributed_run_equals_the_in_process_oracle(paper_run: Path, tmp_path: Path) -> None:
     """The same seed in one process (no transport) gives the very same estimates as the
     multi-process lockstep run: nothing in the distributed runtime depends on scheduling."""
     from swarm.experiments.offline import simulate
     from swarm.scenario import load_scenario
 
-    sc = load_scenario(short_run / "scenario.yaml")
+    sc = load_scenario(paper_run / "scenario.yaml")
     simulate(sc, tmp_path)
     for name in ("estimates.csv", "ap_estimates.csv", "truth.csv", "sense.csv"):
         # canonical order (SPEC section 5): the very same bytes, not merely the same rows
-        assert (tmp_path / name).read_bytes() == (short_run / name).read_bytes(), name
+        assert (tmp_path / name).read_bytes() == (paper_run / name).read_bytes(), name
 
 
-def test_evaluate_reproduces_the_launchers_summary_exactly(short_run: Path, tmp_path: Path) -> None:
+def test_evaluate_reproduces_the_launchers_summary_exactly(paper_run: Path, tmp_path: Path) -> None:
     import shutil
 
     copy = tmp_path / "copy"
-    shutil.copytree(short_run, copy)
+    shutil.copytree(paper_run, copy)
     (copy / "summary.json").unlink()
     res = subprocess.run([sys.executable, "-m", "swarm.cli", "evaluate", str(copy), "--json"],
                          capture_output=True, text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr
-    assert (copy / "summary.json").read_bytes() == (short_run / "summary.json").read_bytes()
-    assert json.loads(res.stdout) == json.loads((short_run / "summary.json").read_text())
+    assert (copy / "summary.json").read_bytes() == (paper_run / "summary.json").read_bytes()
+    assert json.loads(res.stdout) == json.loads((paper_run / "summary.json").read_text())
     summary = json.loads((copy / "summary.json").read_text())
     # every process reports its CPU and peak memory; the run skipped nothing (lockstep)
     assert set(summary["rss_mb"]) == {"agent-r0", "agent-r1", "agent-r2", "logger", "world", "launcher"}
@@ -172,15 +161,15 @@ def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
     assert res.returncode == 2 and "RUN_DIR" in res.stderr and "truth.csv" in res.stderr
 
 
-def test_recording_has_expected_entities(short_run: Path) -> None:
+def test_recording_has_expected_entities(paper_run: Path) -> None:
     from rerun.chunk import RrdReader
 
     from swarm.scenario import load_scenario
 
-    reader = RrdReader(short_run / "recording.rrd")
+    reader = RrdReader(paper_run / "recording.rrd")
     assert len(reader.recordings()) == 1  # logger and agents share one recording id ...
     # ... the one every process derives from the namespace and seed (hand-started hosts too)
-    assert reader.recordings()[0].recording_id == load_scenario(short_run / "scenario.yaml").recording_id
+    assert reader.recordings()[0].recording_id == load_scenario(paper_run / "scenario.yaml").recording_id
     schema = str(reader.store().schema())
     paths = set(re.findall(r"Entity path: (\S+)", schema))
     for expected in ["/world/arena", "/world/ap/ap0", "/world/robots/poses", "/world/robots/paths",
@@ -194,7 +183,7 @@ def test_recording_has_expected_entities(short_run: Path) -> None:
 def test_same_seed_lockstep_runs_give_identical_estimates(tmp_path: Path) -> None:
     outs = [tmp_path / "a", tmp_path / "b"]
     for o in outs:
-        res = _run(o, "ticks=45", "metrics.warmup_ticks=5")
+        res = run_paper(o, "ticks=45", "metrics.warmup_ticks=5")
         assert res.returncode == 0, res.stderr
     for name in ("truth.csv", "sense.csv", "estimates.csv", "ap_estimates.csv"):
         # rows arrive in network order, the files are written in canonical order: byte-identical
@@ -205,7 +194,7 @@ def test_same_seed_lockstep_runs_give_identical_estimates(tmp_path: Path) -> Non
 def test_realtime_clock_runs_at_wall_speed(tmp_path: Path) -> None:
     """``clock: realtime``: the world ticks at 1/dt Hz and never waits; agents use the newest gossip."""
     out = tmp_path / "rt"
-    res = _run(out, "clock=realtime", "ticks=150", "metrics.warmup_ticks=30")
+    res = run_paper(out, "clock=realtime", "ticks=150", "metrics.warmup_ticks=30")
     assert res.returncode == 0, res.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ticks_completed"] == 150 and "overruns" in summary and "skipped_ticks" in summary
@@ -220,7 +209,7 @@ def test_realtime_clock_runs_at_wall_speed(tmp_path: Path) -> None:
 
 def test_bad_scenario_exits_2_and_starts_nothing(tmp_path: Path) -> None:
     out = tmp_path / "never"
-    res = _run(out, "robots.count=-1")
+    res = run_paper(out, "robots.count=-1")
     assert res.returncode == 2 and "robots.count" in res.stderr
     assert not out.exists()
 
@@ -287,11 +276,12 @@ def test_viewer_url_streams_the_logger_and_the_agents_maps_live(tmp_path: Path) 
 
     from rerun.chunk import RrdReader
 
+    from swarm.launcher import rerun_binary
     from swarm.transport import free_tcp_locator
 
     port = free_tcp_locator().rsplit(":", 1)[1]
     live = tmp_path / "live.rrd"
-    rerun = str(Path(sys.executable).parent / "rerun")
+    rerun = rerun_binary()
     # its own process group: the ``rerun`` script runs the viewer binary as a child, which outlived
     # a terminate() of the script alone
     server = subprocess.Popen([rerun, "--port", port, "--save", str(live)], stdout=subprocess.DEVNULL,
