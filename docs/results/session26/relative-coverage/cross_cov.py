@@ -6,14 +6,10 @@ import json, math, sys
 from pathlib import Path
 import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
-from joint import scenarios  # noqa: E402
+from joint import scenarios, sqrtm2  # noqa: E402
 from agents.estimation.relative import inside95
 from swarm.experiments.offline import simulate
 from swarm.frames import to_frame
-
-def sqrtm2(P):
-    w, V = np.linalg.eigh(P)
-    return (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
 
 def shrink(S, P):
     h, hi = sqrtm2(P)
