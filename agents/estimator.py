@@ -305,13 +305,19 @@ def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
     return replace(post, cov=post.cov + JACK_SCALE * spread, discrepancy=JACK_SCALE * spread)
 
 
-def _posterior(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
-               box: PriorBox, grid: int, levels: int) -> ApPosterior:
+def residual_cov(m: ResidualModel, X: Array, w: Array, hyper: Hyper) -> Array:
+    """``K``: the residual model's covariance of the readings at ``X`` (its kernel, the
+    discrepancy term where it is open, the noise ``s_n^2 / w``)."""
     K = kernel(m.kind, X, X, hyper.signal_var, hyper.length)
     if m.discrepancy_std_db > 0.0:
         K += kernel(DISCREPANCY_KERNEL, X, X, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
-    K[np.diag_indices(len(y))] += hyper.noise_var / w
-    return ap_posterior(X, y, DenseNoise(K), box, prior, grid=grid, levels=levels)
+    K[np.diag_indices(len(X))] += hyper.noise_var / w
+    return K
+
+
+def _posterior(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
+               box: PriorBox, grid: int, levels: int) -> ApPosterior:
+    return ap_posterior(X, y, DenseNoise(residual_cov(m, X, w, hyper)), box, prior, grid=grid, levels=levels)
 
 
 @dataclass(frozen=True)

@@ -15,11 +15,13 @@ linear, so they integrate out in closed form (Rasmussen & Williams, GPML Sec. 2.
 
 and ``beta | y, c ~ N(A^-1 r, A^-1)``. Everything about ``K`` enters through ``y^T K^-1 y``,
 ``1^T K^-1 y``, ``1^T K^-1 1`` (computed once) and, per candidate ``c``, ``g^T K^-1 y``,
-``g^T K^-1 1`` and ``g^T K^-1 g``: one triangular solve for all candidates of a level.
+``g^T K^-1 1`` and ``g^T K^-1 g``: one triangular product for all candidates of a level.
 
 The log posterior of ``c`` is evaluated on HGP's coarse-to-fine grids: level 1 covers the whole
 prior box; each finer level covers the cells whose log posterior is within ``LOG_WINDOW`` of the previous
-level's best (plus one cell), so a second mode is never cut away. The estimate is the
+level's best (plus one cell), so a second mode is never cut away; the levels stop once the next
+window would not shrink (``REFINE_MIN_SHRINK``): a grid that spans the posterior resolves it, and
+a finer one over the same window would repeat it. The estimate is the
 posterior mean (minimum mean-square error) with its 2x2 covariance, from the finest level.
 
 Model evidence (robustness): the log-distance part competes with a model without it (constant
@@ -35,7 +37,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
-from scipy.linalg import cho_solve, solve_triangular
+from scipy.linalg import blas, cho_solve, lapack
 from scipy.special import logsumexp
 
 from swarm.errors import EstimationError
@@ -47,6 +49,10 @@ D_MIN = 0.05  # m: near-field clip of the log-distance model
 # A finer level covers every cell within LOG_WINDOW nats of the best one: a coarse grid samples a
 # sharp posterior between its peaks, so its mass alone would cut true modes away.
 LOG_WINDOW = 12.0
+# A finer level is only worth its cost where it is finer: once the window it would cover is at
+# least REFINE_MIN_SHRINK of the current one on both axes (the posterior already spans it), the
+# next grid repeats this one up to sub-cell shifts, and the levels stop there.
+REFINE_MIN_SHRINK = 0.8
 PRIOR_PATH_LOSS = 0.99  # prior probability of the log-distance model against "no path loss": radio does fade
 JITTER = 1e-9
 COVER = 0.95  # the reported ellipse's level
@@ -158,15 +164,21 @@ class DenseNoise:
         except np.linalg.LinAlgError:
             raise EstimationError("noise covariance: expected positive definite, got a failed Cholesky") from None
         self.logdet = float(2.0 * np.log(np.diag(self.L)).sum())
+        self._Linv: Array | None = None
 
     def solve(self, v: Array) -> Array:
         return cho_solve((self.L, True), v, check_finite=False)
 
     def quad_rows(self, G: Array) -> Array:
         """``diag(G K^-1 G^T) = |L^-1 g_i|^2`` for candidate rows ``G`` of shape (n, M): one
-        triangular solve for all candidates (half the flops of a product with ``K^-1``, and
-        ``K^-1`` is never formed)."""
-        Z = solve_triangular(self.L, G.T, lower=True, check_finite=False)
+        triangular product for all candidates with ``L^-1`` (formed once per ``K``, M^3 / 3
+        flops, and reused by every level: a triangular product runs at matrix-product speed, a
+        solve with many right-hand sides 1.1-1.8x slower here)."""
+        if self._Linv is None:
+            self._Linv, info = lapack.dtrtri(self.L, lower=1)
+            if info != 0:
+                raise EstimationError(f"noise covariance: expected an invertible factor, got dtrtri info {info}")
+        Z = blas.dtrmm(1.0, self._Linv, G.T, lower=1)
         return np.einsum("ij,ij->j", Z, Z)
 
 
@@ -351,8 +363,10 @@ def _mix_beta(w: Array, mean: Array, cov: Array) -> Gaussian2:
 
 
 def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussian2 = BASE_PRIOR,
-                 *, grid: int = 30, levels: int = 4, model_choice: bool = True) -> ApPosterior:
-    """Posterior of the AP position ``c`` from samples ``(X, y)`` with covariance ``noise``.
+                 *, grid: int = 30, levels: int = 4, model_choice: bool = True,
+                 min_shrink: float = REFINE_MIN_SHRINK) -> ApPosterior:
+    """Posterior of the AP position ``c`` from samples ``(X, y)`` with covariance ``noise``,
+    on at most ``levels`` grids (fewer where the next window would keep ``min_shrink`` of this one).
 
     ``prior`` is the Gaussian prior of ``(d0, eta)`` (the fused channel prior); the returned
     ``own_beta`` is computed under :data:`BASE_PRIOR` on the same grids, so it carries only this
@@ -383,6 +397,8 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
         if k == levels - 1:
             break
         new_center, new_half = _next_window(C, logw, cell, center, half)
+        if (new_half >= min_shrink * half).all():
+            break
         inside = (np.abs(C - new_center) <= new_half + 1e-12).all(1)
         tail = float(w[~inside].sum())
         log_outside = log_z + np.log(tail) if tail > 0 and np.isfinite(log_z) else -np.inf

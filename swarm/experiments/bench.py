@@ -3,7 +3,9 @@
 ``core``: for M = 100 and 300 samples in the paper's 3.2 m x 2 m arena, median ms of HGP
 (4 levels x 30 x 30), dense search (233 x 233 over level 1's window, same Kronecker evaluator),
 the same dense grid evaluated pointwise (no Kronecker), scikit-learn ``predict`` on HGP's
-4 x 30 x 30 grids, one incremental add, one hyperparameter refit (warm start, as the agent runs it).
+4 x 30 x 30 grids, one incremental add, one hyperparameter refit (warm start, as the agent runs it);
+then the default estimator's AP posterior update (both residual models at fixed hyperparameters,
+the arena prior) with its levels stopping where the window stops shrinking, and with every level.
 
 ``ap``, ``relative``, ``scalability``, ``rendezvous`` (``all``): the paper-reproduction experiments
 (:mod:`swarm.experiments.bench_ap`, :mod:`swarm.experiments.bench_runs`), each writing
@@ -22,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.estimation.gp import GaussianProcess, fit_hyperparameters
+from agents.estimation.ap_posterior import REFINE_MIN_SHRINK, DenseNoise, ap_posterior, arena_prior
+from agents.estimation.gp import GaussianProcess, Hyper, fit_hyperparameters
 from agents.estimation.hgp import dense_search, hgp_search
 from agents.estimation.kernels import kernel
+from agents.estimator import AUTO_MODELS, residual_cov
 from swarm.errors import InputError
 from swarm.scenario import DEFAULT_RESOLUTIONS
 
@@ -86,6 +90,7 @@ def bench_core(repeat: int = 15) -> dict[str, dict[str, float]]:
             "fit_ms": _median_ms(lambda: fit_hyperparameters("rbf", gp.X, resid, gp.hyper,
                                                              np.random.default_rng(0), 0, 120), max(3, repeat // 3)),
         }
+        row |= _posterior_update_ms(X[:m], y[:m], repeat)
         row["dense_over_hgp"] = row["dense_ms"] / row["hgp_ms"]
         row["dense_pointwise_over_hgp"] = row["dense_pointwise_ms"] / row["hgp_ms"]
         row["sklearn_over_hgp"] = row["sklearn_ms"] / row["hgp_ms"]
@@ -93,9 +98,26 @@ def bench_core(repeat: int = 15) -> dict[str, dict[str, float]]:
     return out
 
 
+def _posterior_update_ms(X: np.ndarray, y: np.ndarray, repeat: int) -> dict[str, float]:
+    """Median ms of one AP posterior update of the default estimator (every residual model at
+    its default hyperparameters, the paper arena's prior), early-stopping levels against all."""
+    box = arena_prior(np.array([3.2, 2.0]), 0.0, X)
+    w = np.ones(len(y))
+    Ks = [residual_cov(m, X, w, Hyper()) for m in AUTO_MODELS]
+
+    def update(min_shrink: float) -> None:
+        for K in Ks:
+            ap_posterior(X, y, DenseNoise(K), box, min_shrink=min_shrink)
+
+    row = {"posterior_ms": _median_ms(lambda: update(REFINE_MIN_SHRINK), repeat),
+           "posterior_all_levels_ms": _median_ms(lambda: update(np.inf), repeat)}
+    return row | {"all_levels_over_posterior": row["posterior_all_levels_ms"] / row["posterior_ms"]}
+
+
 def format_core(res: dict[str, dict[str, float]]) -> str:
     cols = ["hgp_ms", "dense_ms", "dense_pointwise_ms", "sklearn_ms", "add_ms", "fit_ms",
-            "dense_over_hgp", "dense_pointwise_over_hgp", "sklearn_over_hgp"]
+            "posterior_ms", "posterior_all_levels_ms",
+            "dense_over_hgp", "dense_pointwise_over_hgp", "sklearn_over_hgp", "all_levels_over_posterior"]
     lines = ["| M | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for m, row in res.items():
         lines.append(f"| {m[1:]} | " + " | ".join(f"{row[c]:.3f}" for c in cols) + " |")

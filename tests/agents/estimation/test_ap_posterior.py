@@ -146,6 +146,35 @@ def test_cell_noise_equals_dense() -> None:
     assert cell.logdet == pytest.approx(dense.logdet, abs=1e-6)
 
 
+def test_dense_quad_rows_equal_the_explicit_inverse() -> None:
+    """``|L^-1 g|^2`` by the triangular product equals ``g^T K^-1 g`` with K^-1 formed."""
+    rng = np.random.default_rng(2)
+    X = _path(40, rng)
+    K = kernel("rbf", X, X, 9.0, 0.4) + kernel("matern12", X, X, 25.0, 1.5) + 4.0 * np.eye(40)
+    G = log_distance(rng.uniform(-2.0, 2.0, (50, 2)), X)
+    Ki = np.linalg.inv(K + 1e-9 * np.eye(40))
+    np.testing.assert_allclose(DenseNoise(K).quad_rows(G), np.einsum("ij,jk,ik->i", G, Ki, G), rtol=1e-9)
+
+
+@pytest.mark.parametrize(("n", "std"), [(8, 8.0), (60, 2.0), (200, 1.0)])
+def test_levels_stop_where_the_window_stops_shrinking(n: int, std: float) -> None:
+    """Stopping once the next window would be >= REFINE_MIN_SHRINK of this one leaves the
+    posterior's moments where refining every level puts them (to a few hundredths of its std);
+    a posterior as wide as the box stops after the first level."""
+    rng = np.random.default_rng(n)
+    X = _path(n, rng)
+    y = _rssi(X, np.array([1.2, -0.4]), std, rng)
+    box = PriorBox(np.zeros(2), np.array([3.0, 2.0]))
+    early = ap_posterior(X, y, DenseNoise(std**2 * np.eye(n)), box)
+    every = ap_posterior(X, y, DenseNoise(std**2 * np.eye(n)), box, min_shrink=np.inf)
+    assert len(every.levels) == 4
+    sd = np.sqrt(np.linalg.eigvalsh(every.cov)[0])
+    assert np.linalg.norm(early.mean - every.mean) <= 0.05 * sd
+    np.testing.assert_allclose(early.cov, every.cov, rtol=0.05, atol=0.002 * sd**2)
+    if n == 8:
+        assert len(early.levels) == 1
+
+
 def test_basis_marginal_likelihood_gradient() -> None:
     """The LML with a marginalised basis (``extra = H B H^T``) and per-sample noise scales:
     analytic vs finite differences."""
