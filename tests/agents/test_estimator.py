@@ -200,13 +200,13 @@ def _multiroom_coverage(tmp_path: Path, name: str, seed: int = 4) -> tuple[float
 @pytest.mark.timeout(300)
 def test_the_room_scale_discrepancy_holds_the_ap_behind_walls(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """multiroom seed 4 (300 ticks): behind walls a doorway looks like the AP, and without a
-    discrepancy term the posterior is sure of it (AP / relative coverage 0.58 / 0.75 here); with
-    it, 0.82 / 0.88."""
+    discrepancy term the posterior is sure of it (AP / relative coverage 0.67 / 0.87 here); with
+    it, 0.93 / 1.00. (With every grid level refined, session 26's code: 0.58 / 0.75 and 0.82 / 0.88.)"""
     ap, rel = _multiroom_coverage(tmp_path, "default")
     monkeypatch.setattr(estimator, "ROOM_FIELD_MIN_STD_DB", np.inf)  # never a room-scale field
     ap_none, rel_none = _multiroom_coverage(tmp_path, "none")
-    assert rel >= 0.85 > rel_none + 0.05
-    assert ap > ap_none + 0.03
+    assert rel >= 0.85 and rel > rel_none + 0.1
+    assert ap > ap_none + 0.2
 
 
 @pytest.mark.timeout(600)
