@@ -33,6 +33,7 @@ from swarm.errors import InputError
 from swarm.scenario import DEFAULT_RESOLUTIONS
 
 RES = list(DEFAULT_RESOLUTIONS)
+ARENA_M = np.array([3.2, 2.0])  # the paper's arena, width and height: where the samples lie
 
 
 def _median_ms(fn: Callable[[], object], repeat: int) -> float:
@@ -46,7 +47,8 @@ def _median_ms(fn: Callable[[], object], repeat: int) -> float:
 
 def _samples(m: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    X = np.column_stack([rng.uniform(-1.6, 1.6, m), rng.uniform(-1.0, 1.0, m)])
+    hx, hy = ARENA_M / 2
+    X = np.column_stack([rng.uniform(-hx, hx, m), rng.uniform(-hy, hy, m)])
     d = np.maximum(np.hypot(*X.T), 0.05)
     return X, -20 - 30 * np.log10(d) + rng.normal(0, 2, m) + rng.normal(0, 2, m)
 
@@ -101,7 +103,7 @@ def bench_core(repeat: int = 15) -> dict[str, dict[str, float]]:
 def _posterior_update_ms(X: np.ndarray, y: np.ndarray, repeat: int) -> dict[str, float]:
     """Median ms of one AP posterior update of the default estimator (every residual model at
     its default hyperparameters, the paper arena's prior), early-stopping levels against all."""
-    box = arena_prior(np.array([3.2, 2.0]), 0.0, X)
+    box = arena_prior(ARENA_M, 0.0, X)
     w = np.ones(len(y))
     Ks = [residual_cov(m, X, w, Hyper()) for m in AUTO_MODELS]
 
