@@ -13,12 +13,17 @@ from tests.conftest import SCENARIOS
 PAPER = SCENARIOS / "paper_3robots.yaml"
 
 
-def run_paper(out: Path, *sets: str, timeout: float = 400) -> subprocess.CompletedProcess[str]:
-    """``swarm run`` of the paper scenario into ``out`` (``--set`` each of ``sets``), to its end."""
+def paper_args(out: Path, *sets: str) -> list[str]:
+    """The command line of ``swarm run`` of the paper scenario into ``out`` (``--set`` each of ``sets``)."""
     args = [sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet"]
     for s in sets:
         args += ["--set", s]
-    return subprocess.run(args, capture_output=True, text=True, timeout=timeout, check=False)
+    return args
+
+
+def run_paper(out: Path, *sets: str, timeout: float = 400) -> subprocess.CompletedProcess[str]:
+    """:func:`paper_args`' run, to its end."""
+    return subprocess.run(paper_args(out, *sets), capture_output=True, text=True, timeout=timeout, check=False)
 
 
 @pytest.fixture(scope="session")

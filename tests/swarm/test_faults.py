@@ -3,17 +3,13 @@ message the fault model dropped."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from swarm.faults import gossip_sent_at, sense_lost
 from swarm.scenario import Faults, load_scenario
-from tests.conftest import SCENARIOS
-
-PAPER = SCENARIOS / "paper_3robots.yaml"
+from tests.swarm.conftest import PAPER, run_paper
 
 
 def test_draws_are_reproducible_and_at_the_asked_rate() -> None:
@@ -62,10 +58,7 @@ def test_faulty_distributed_lockstep_equals_the_in_process_run(tmp_path: Path) -
     sets = ["seed=10", "ticks=60", "metrics.warmup_ticks=5", "faults.gossip_drop=0.2", "faults.sense_drop=0.05",
             "faults.gossip_delay_ticks=1"]
     out = tmp_path / "run"
-    args = [sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet"]
-    for s in sets:
-        args += ["--set", s]
-    res = subprocess.run(args, capture_output=True, text=True, timeout=400, check=False)
+    res = run_paper(out, *sets)
     assert res.returncode == 0, res.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["deadline_misses"] == 0 and summary["ticks_completed"] == 60

@@ -8,7 +8,6 @@ import json
 import math
 import random
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -20,10 +19,9 @@ from msgspec.structs import replace
 from swarm.keys import KeySpace
 from swarm.messages import Cmd, Pose, Sense, encode
 from swarm.transport import Endpoints, make_config
-from tests.conftest import SCENARIOS
+from tests.swarm.conftest import paper_args
 
 pytestmark = pytest.mark.integration
-PAPER = SCENARIOS / "paper_3robots.yaml"
 # long enough that the fuzzer's session (opened once the run's endpoint file exists) is sending
 # well before the end on a loaded machine: at 60 ticks it once had not sent a single message
 TICKS = 150
@@ -34,13 +32,6 @@ SETS = [f"ticks={TICKS}", "metrics.warmup_ticks=5"]
 ROUND_S = 0.02
 HUGE_EVERY = 10
 KINDS = ("random", "empty", "huge", "nan", "version", "types", "other_robot", "replay")
-
-
-def _run_args(out: Path) -> list[str]:
-    args = [sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet"]
-    for s in SETS:
-        args += ["--set", s]
-    return args
 
 
 def _payloads(rng: random.Random, robot: str, replay: list[bytes]) -> dict[str, bytes]:
@@ -101,9 +92,9 @@ class Fuzzer(threading.Thread):
 
 def test_hostile_traffic_changes_nothing(tmp_path: Path) -> None:
     clean, fuzzed = tmp_path / "clean", tmp_path / "fuzzed"
-    res = subprocess.run(_run_args(clean), capture_output=True, text=True, timeout=400, check=False)
+    res = subprocess.run(paper_args(clean, *SETS), capture_output=True, text=True, timeout=400, check=False)
     assert res.returncode == 0, res.stderr
-    proc = subprocess.Popen(_run_args(fuzzed), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(paper_args(fuzzed, *SETS), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (fuzzed / "endpoint").exists():
         assert time.monotonic() < deadline and proc.poll() is None

@@ -15,11 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import SCENARIOS
 from tests.procs import stop_all
+from tests.swarm.conftest import PAPER
 
 pytestmark = pytest.mark.integration
-PAPER = SCENARIOS / "paper_3robots.yaml"
 SETS = ["--set", "ticks=60", "--set", "metrics.warmup_ticks=5"]
 SUBNET = "10.77.{}.{}"
 HOSTS = 4  # h0: world, logger (and router); h1..h3: one agent each

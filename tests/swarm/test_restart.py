@@ -20,9 +20,8 @@ import pytest
 from swarm.history import sense_history
 from swarm.keys import KeySpace
 from swarm.scenario import load_scenario
-from tests.conftest import SCENARIOS
+from tests.swarm.conftest import PAPER
 
-PAPER = str(SCENARIOS / "paper_3robots.yaml")
 TICKS = 600
 KILL_AFTER_LINES = 200  # checkpoint lines (about 200 ticks) before a process is killed
 EVERY_TICK = {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
@@ -47,7 +46,7 @@ def _agent(proc: subprocess.Popen[str], robot: str) -> int:
 @contextlib.contextmanager
 def _launched(*args: str) -> Iterator[subprocess.Popen[str]]:
     """``swarm run`` in the background, stopped (SIGINT: it stops its children) if a test fails."""
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--quiet", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--quiet", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         yield proc

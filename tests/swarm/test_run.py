@@ -16,11 +16,9 @@ from pathlib import Path
 import pytest
 
 from swarm.logger import BACKLOG_BYTES_PER_CHANNEL
-from tests.swarm.conftest import PAPER as PAPER_YAML
-from tests.swarm.conftest import run_paper
+from tests.swarm.conftest import paper_args, run_paper
 
 pytestmark = pytest.mark.integration
-PAPER = str(PAPER_YAML)
 FILES = ["endpoint", "scenario.yaml", "truth.csv", "sense.csv", "estimates.csv", "ap_estimates.csv",
          "summary.json", "recording.rrd"]
 
@@ -235,8 +233,7 @@ def test_sigint_stops_every_child_and_leaves_readable_recording(tmp_path: Path) 
     import psutil
 
     out = tmp_path / "int"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(paper_args(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_ticks(out, 15, proc)
     kids = _children(proc.pid)
     assert len(kids) >= 5  # world, 3 agents, logger
@@ -257,9 +254,8 @@ def test_killed_child_is_reported_by_name(tmp_path: Path) -> None:
 
     out = tmp_path / "kill"
     # restarts off: a dead agent ends the run (with them on, test_restart.py)
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
-                             "--set", "restart.enabled=false"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(paper_args(out, "restart.enabled=false"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     _wait_for_ticks(out, 10, proc)
     victim = next(c for c in psutil.Process(proc.pid).children(recursive=True)
                   if "--robot" in c.cmdline() and "r1" in c.cmdline())
@@ -288,7 +284,7 @@ def test_viewer_url_streams_the_logger_and_the_agents_maps_live(tmp_path: Path) 
                               stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         res = subprocess.run(
-            [sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(tmp_path / "v"), "--quiet",
+            [*paper_args(tmp_path / "v"),
              "--set", "ticks=60", "--viewer-url", f"rerun+http://127.0.0.1:{port}/proxy"],
             capture_output=True, text=True, timeout=300, check=False)
         assert res.returncode == 0, res.stderr

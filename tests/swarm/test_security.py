@@ -21,12 +21,11 @@ from swarm.history import TRUTH, estimate_history, sense_history, truth_history
 from swarm.keys import KeySpace
 from swarm.status import collect, serve
 from swarm.transport import Endpoints, free_tcp_locator, make_config, query_all
-from tests.conftest import SCENARIOS
 from tests.procs import wait_listening
+from tests.swarm.conftest import PAPER, run_paper
 
 pytestmark = pytest.mark.serial  # real zenoh sessions on loopback ports: not beside other tests
 
-PAPER = SCENARIOS / "paper_3robots.yaml"
 KEYS = KeySpace("paper-3robots")
 JOIN_TIMEOUT_MS = 3000
 WAIT_S = 20.0
@@ -177,11 +176,7 @@ def test_secure_run_gives_exactly_the_estimates_of_a_plain_run(tmp_path: Path) -
     outs = {}
     for name, sets in (("plain", []), ("secure", ["security.tls=true"])):
         out = tmp_path / name
-        args = [sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet",
-                "--set", "ticks=60", "--set", "metrics.warmup_ticks=5"]
-        for s in sets:
-            args += ["--set", s]
-        res = subprocess.run(args, capture_output=True, text=True, timeout=400, check=False)
+        res = run_paper(out, "ticks=60", "metrics.warmup_ticks=5", *sets)
         assert res.returncode == 0, res.stderr
         outs[name] = out
     assert (outs["secure"] / "endpoint").read_text().startswith("tls/")

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import SCENARIOS
+from tests.swarm.conftest import PAPER
 
 pytestmark = pytest.mark.serial  # real zenoh sessions on loopback ports: not beside other tests
 
-PAPER = str(SCENARIOS / "paper_3robots.yaml")
 EXPECTED = {("world", "w0"), ("logger", "l0"), ("agent", "r0"), ("agent", "r1"), ("agent", "r2")}
 
 
@@ -29,7 +28,7 @@ def _status(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.timeout(300)
 def test_status_lists_every_live_process_with_host_and_tick(tmp_path: Path) -> None:
     out = tmp_path / "st"
-    run = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", PAPER, "--out", str(out), "--quiet",
+    run = subprocess.Popen([sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--out", str(out), "--quiet",
                             "--set", "ticks=100000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t0 = time.monotonic()
@@ -37,7 +36,7 @@ def test_status_lists_every_live_process_with_host_and_tick(tmp_path: Path) -> N
         while time.monotonic() - t0 < 120:  # until every process is up and ticking
             assert run.poll() is None, run.communicate()
             if (out / "endpoint").exists():
-                res = _status("--connect", (out / "endpoint").read_text().strip(), PAPER, "--json")
+                res = _status("--connect", (out / "endpoint").read_text().strip(), str(PAPER), "--json")
                 nodes = json.loads(res.stdout) if res.returncode == 0 else []
                 if {(n["role"], n["ident"]) for n in nodes} == EXPECTED and all(
                         n["alive"] and isinstance(n["tick"], int) and n["tick"] > 0 for n in nodes):

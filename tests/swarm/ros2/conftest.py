@@ -12,10 +12,9 @@ import zenoh
 
 from swarm.keys import KeySpace
 from swarm.transport import free_tcp_locator
-from tests.conftest import SCENARIOS
 from tests.procs import start, stop_all, wait_listening
+from tests.swarm.conftest import PAPER
 
-PAPER = SCENARIOS / "paper_3robots.yaml"
 TICKS = 40
 SETS = ["--set", f"ticks={TICKS}", "--set", "metrics.warmup_ticks=5", "--set", "network.mode=client",
         "--set", "ros2.enabled=true"]
