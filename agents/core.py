@@ -45,7 +45,7 @@ from agents.estimation.trust import (
 )
 from agents.estimator import ApFix, EstimatorConfig, RobotEstimator
 from agents.explore import Belief, Blocked, plan_goal
-from agents.realtime import GOSSIP_BUDGET_PER_S, TickBucket
+from agents.realtime import Budgets, TickBucket
 from agents.trust import TrustBook
 from swarm.faults import REPLAY_LAG_TICKS, gossip_at, replayed, silent, tampered
 from swarm.messages import (
@@ -153,7 +153,7 @@ class AgentCore:
     """Everything one robot's agent knows and does; state is small and message-driven."""
 
     def __init__(self, robot: str, scenario: Scenario, *, background: bool = False,
-                 clock: Callable[[], float] = time.perf_counter, refit_budget_ms: float | None = None) -> None:
+                 clock: Callable[[], float] = time.perf_counter, budgets: Budgets | None = None) -> None:
         self.robot = robot
         self.sc = scenario
         self.index = int(robot[1:])
@@ -165,8 +165,9 @@ class AgentCore:
                                         deterministic=self.lockstep)
         self.estimator.channel_prior = self._channel_prior
         self.estimator.swarm_room = self._swarm_room
-        if refit_budget_ms is not None:
-            self.estimator.refit_budget_ms = refit_budget_ms
+        budgets = budgets or Budgets()  # an agent alone on its machine
+        self.estimator.refit_budget_ms = budgets.refit_ms_per_sample
+        self.estimator.first_fit_spread = budgets.first_fit_spread
         self.motion_rng = np.random.default_rng([scenario.seed, 2, self.index])
         self.limits = MotionLimits(max_speed=scenario.robots.max_speed)
         self.walk = WalkState()
@@ -183,11 +184,11 @@ class AgentCore:
         self._wire_cache: dict[str, tuple[ApFix, ApEstimate, ChannelSummary | None]] = {}
         self._made: dict[int, Gossip] = {}  # own gossip by tick
         # real time: each agent gossips every k-th tick (staggered by robot), k chosen so every
-        # agent takes in at most GOSSIP_BUDGET_PER_S gossips a second: gossip traffic grows as
-        # N^2, and a peer's pose k ticks old costs k * max_speed * dt of error at most
+        # agent takes in at most its gossip budget a second: gossip traffic grows as N^2, and a
+        # peer's pose k ticks old costs k * max_speed * dt of error at most
         rate = scenario.speed / scenario.dt
         self.gossip_every = 1 if self.lockstep else max(
-            1, math.ceil((scenario.robots.count - 1) * rate / GOSSIP_BUDGET_PER_S))
+            1, math.ceil((scenario.robots.count - 1) * rate / budgets.gossip_per_s))
         self._plan: tuple[int, Future[tuple[float, float]]] | None = None  # explore: (tick asked, the worker's job)
         self._blocked: deque[Blocked] = deque(maxlen=BLOCKED_MEMORY)  # explore: the ways driven in vain
         self._push: tuple[float, float, int] | None = None  # (x, y) driving forward from, ticks since

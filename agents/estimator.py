@@ -8,7 +8,6 @@ job started at sample ``n`` is applied exactly when sample ``n + lag`` has been 
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 import time
@@ -44,7 +43,6 @@ from agents.estimation.hgp import SourceEstimate, hgp_search
 from agents.estimation.kernels import KernelName, kernel
 from agents.estimation.samples import SampleSet
 from agents.realtime import (
-    FIRST_FIT_BURST,
     FIRST_FIT_MS_ESTIMATE,
     HYPER_STAGGER_STEPS,
     REALTIME_HYPER_GROWTH,
@@ -437,6 +435,7 @@ class RobotEstimator:
         self.refit_cpu_ms: list[float] = []  # worker CPU of every applied refit
         self._fixes: dict[str, ApFix] = {}
         self.refit_budget_ms = REALTIME_REFIT_MS_PER_SAMPLE
+        self.first_fit_spread = 1  # real time: samples the first refit is spread over, by seed
         self.bayes: dict[str, BayesFit] = {}
         self.sample_sets = {a: SampleSet(cfg.max_samples) for a in ap_ids} if cfg.mean == "bayes" else {}
         # set by the caller: the fused channel prior of an AP (asked for only when a refit job
@@ -630,9 +629,8 @@ class RobotEstimator:
         self.refits += 1
 
     def _first_start(self, ap: str) -> int:
-        """Real time: the sample of the AP's first refit, spread by seed (FIRST_FIT_BURST)."""
-        spread = max(1, math.ceil(FIRST_FIT_MS_ESTIMATE / (FIRST_FIT_BURST * self.refit_budget_ms)))
-        return self.cfg.warmup_samples + (self._seed + self.ap_ids.index(ap)) % spread
+        """Real time: the sample of the AP's first refit, spread by seed over ``first_fit_spread``."""
+        return self.cfg.warmup_samples + (self._seed + self.ap_ids.index(ap)) % max(1, self.first_fit_spread)
 
     def _schedule(self) -> None:
         n = self.samples

@@ -14,7 +14,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from agents.checkpoint import Journal, load
 from agents.core import AgentCore
+from agents.realtime import Budgets
 from swarm.certs import revoked_robots
 from swarm.faults import silent
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
@@ -64,7 +65,7 @@ class AgentOptions:
     rrd: str | None = None
     recording_id: str | None = None
     map_every: int = 30  # ticks between GP-map images in the agent's recording part
-    refit_budget_ms: float | None = None  # real time: refit worker CPU per sample (None: the default)
+    budgets: Budgets = field(default_factory=Budgets)  # real time: what the agent may spend (swarm run: its share)
     checkpoint: str | None = None  # the journal file; an existing one means a restart: resume from it
     viewer_url: str | None = None  # stream the maps live to this rerun viewer too
     world_timeout_s: float = WORLD_RETURN_S  # how long to wait for a world that died to come back
@@ -235,7 +236,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     sys.setswitchinterval(GIL_SWITCH_S)
     stop = install_stop_handlers()
     keys = KeySpace(sc.ns_name)
-    core = AgentCore(robot, sc, background=opts.background_refit, refit_budget_ms=opts.refit_budget_ms)
+    core = AgentCore(robot, sc, background=opts.background_refit, budgets=opts.budgets)
     restarted = opts.checkpoint is not None and Path(opts.checkpoint).exists()
     resumed = resume(core, opts.checkpoint) if restarted else 0
     if opts.checkpoint is not None:

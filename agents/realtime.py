@@ -5,6 +5,7 @@ In lockstep none of these apply: every tick is estimated, gossiped and refitted 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 # A refit's worker CPU spread over at least this many milliseconds per sample (split in the two
@@ -17,6 +18,18 @@ REALTIME_REFIT_MS_PER_SAMPLE = 4.0
 # (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most
 # k * max_speed * dt.
 GOSSIP_BUDGET_PER_S = 100.0
+# ... and what all the agents of one machine take in per second and core, in all (``swarm run``):
+# each gossip costs its receiver the router's forwarding, zenoh's rx thread, decoding and Eq. 11.
+# At 50 robots and 10 Hz on two cores, 100 a second each (4,900 a second in all) cost 2.5-2.8 ms
+# of CPU per agent-tick, 50 a second each 2.3 (RESULTS 8, "Session 28"); up to 25 robots this
+# leaves the per-agent budget alone.
+GOSSIP_BUDGET_PER_CORE_S = 1250.0
+# Real time on one machine: the agents' refits get what the machine has left after their cycles
+# (an estimated CYCLE_MS_ESTIMATE of CPU per agent-tick, RESULTS 15: 1.7-2.4 ms at 3-50 robots),
+# up to REFIT_BUSY_TARGET of the cores in all, and never less than REFIT_MIN_SHARE of them
+REFIT_BUSY_TARGET = 0.7
+REFIT_MIN_SHARE = 0.05
+CYCLE_MS_ESTIMATE = 2.5
 # How a real-time agent spends that budget, per AP. It is two accounts, never borrowed against
 # samples to come: hyperparameter refits may spend REALTIME_HYPER_SHARE of budget x samples, and
 # posterior updates the rest, each job starting only once its account pays for it at the cost of
@@ -35,15 +48,40 @@ REALTIME_HYPER_SHARE = 0.5
 HYPER_STAGGER_STEPS = 16
 # Agents that start together reach their warm-up together: their first refits, all at once, held
 # 50 robots' cycles back for a second (a third of the agent-ticks of ticks 10-20 skipped). In real
-# time each agent's first refit of an AP waits a seed-dependent part of FIRST_FIT_MS_ESTIMATE /
-# (FIRST_FIT_BURST * its per-sample budget) samples: the swarm's first refits may draw on the
-# machine at FIRST_FIT_BURST times the steady refit rate (10 samples at 50 robots and 10 Hz, none
-# at 3 robots; spread over 20, the later ones reached 20 samples, where a fit costs twice as
-# much: coverage 0.96, not 0.999). FIRST_FIT_MS_ESTIMATE: a first refit's worker CPU, 45-73 ms here.
+# time each agent's first refit of an AP waits a seed-dependent part of ``first_fit_spread``
+# samples. ``swarm run`` spreads the swarm's first refits (FIRST_FIT_MS_ESTIMATE each: a first
+# refit's worker CPU, 45-73 ms here) over the time the cores' idle part takes to pay for them
+# (``Budgets.for_machine``): 40 samples at 50 robots and 10 Hz on two cores. Spread over 10
+# samples (at 20x the steady refit rate, the rule until session 28) the 50 first fits asked for
+# 1.5 cores on top of the cycles' 1.3 and the world's clock overran 2-5 % of its ticks, all of
+# them in ticks 14-22 (RESULTS 8, "Session 28").
 FIRST_FIT_MS_ESTIMATE = 60.0
-FIRST_FIT_BURST = 20.0
 # Niceness of the refit worker thread: every agent's cycle comes before any refit.
 REFIT_NICE = 5
+
+
+@dataclass(frozen=True)
+class Budgets:
+    """What one real-time agent may spend: refit worker CPU per sample (ms), peers' gossips taken
+    in per second, and the samples its first refit is spread over. The defaults are an agent
+    alone on its machine; ``for_machine`` is its share when ``robots`` agents share ``cores``."""
+
+    refit_ms_per_sample: float = REALTIME_REFIT_MS_PER_SAMPLE
+    gossip_per_s: float = GOSSIP_BUDGET_PER_S
+    first_fit_spread: int = 1
+
+    @classmethod
+    def for_machine(cls, robots: int, rate_hz: float, cores: int) -> Budgets:
+        """On 2 cores: refits 4 ms a sample at 3 robots and 30 Hz, 2.1 ms at 10, 0.3 ms at 50 and
+        10 Hz; gossip 100 a second up to 25 robots, 50 at 50; first refits spread over 4, 15 and
+        40 samples."""
+        cycles = robots * rate_hz * CYCLE_MS_ESTIMATE  # ms of CPU a second
+        floor = REFIT_MIN_SHARE * cores * 1e3
+        refit_left = max(REFIT_BUSY_TARGET * cores * 1e3 - cycles, floor)
+        idle = max(cores * 1e3 - cycles, floor)  # a burst may fill the cores for a moment
+        return cls(refit_ms_per_sample=min(REALTIME_REFIT_MS_PER_SAMPLE, refit_left / robots / rate_hz),
+                   gossip_per_s=min(GOSSIP_BUDGET_PER_S, GOSSIP_BUDGET_PER_CORE_S * cores / robots),
+                   first_fit_spread=max(1, math.ceil(robots * FIRST_FIT_MS_ESTIMATE * rate_hz / idle)))
 
 
 @dataclass

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
+from agents.realtime import Budgets
 from swarm.errors import InputError, SwarmError
 from swarm.scenario import Scenario, load_scenario
 
@@ -76,9 +76,15 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--recording-id")
     a.add_argument("--viewer-url", metavar="URL", help="also stream the maps live to this rerun viewer")
     a.add_argument("--peer-deadline", type=float, default=5.0)
-    a.add_argument("--refit-budget", type=float, metavar="MS",
-                   help=f"real time: refit worker CPU per sample, ms (default {REALTIME_REFIT_MS_PER_SAMPLE:g}; "
+    a.add_argument("--refit-budget", type=float, metavar="MS", default=Budgets.refit_ms_per_sample,
+                   help=f"real time: refit worker CPU per sample, ms (default {Budgets.refit_ms_per_sample:g}; "
                    "swarm run shares the machine)")
+    a.add_argument("--gossip-budget", type=float, metavar="PER_S", default=Budgets.gossip_per_s,
+                   help=f"real time: peers' gossips taken in per second (default {Budgets.gossip_per_s:g}; "
+                   "swarm run shares the machine)")
+    a.add_argument("--first-fit-spread", type=int, metavar="SAMPLES", default=Budgets.first_fit_spread,
+                   help="real time: the first refit waits a seed-dependent part of this many samples "
+                   f"(default {Budgets.first_fit_spread}; swarm run spreads the swarm's over the machine's idle CPU)")
     a.add_argument("--checkpoint", metavar="FILE",
                    help="journal samples to FILE as they come; if FILE exists, resume from it (a restart)")
     a.add_argument("--sched-batch", action="store_true",
@@ -261,7 +267,8 @@ def dispatch(args: argparse.Namespace) -> int:
         return agent_main(sc, args.robot, ep, AgentOptions(peer_deadline_s=args.peer_deadline,
                                                            stats_file=args.stats, rrd=args.rrd,
                                                            recording_id=args.recording_id,
-                                                           refit_budget_ms=args.refit_budget,
+                                                           budgets=Budgets(args.refit_budget, args.gossip_budget,
+                                                                           args.first_fit_spread),
                                                            sched_batch=args.sched_batch,
                                                            checkpoint=args.checkpoint, viewer_url=args.viewer_url,
                                                            sense=args.sense, odom_topic=args.odom_topic,

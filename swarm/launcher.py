@@ -26,7 +26,7 @@ from typing import Any
 import psutil
 import zenoh
 
-from agents.realtime import REALTIME_REFIT_MS_PER_SAMPLE
+from agents.realtime import Budgets
 from swarm.certs import NODE_IDS, issue_run, node_files
 from swarm.errors import DiskError, InputError, MessageError, ProcessFailure
 from swarm.evaluation import format_table, write_summary
@@ -44,12 +44,6 @@ DISK_PROBE_BYTES = 256 * 1024  # what a restarted child would need at least, wri
 # agents draw their GP maps into the recording up to this many robots (rerun costs each agent
 # about 60 MB and 0.1 ms of CPU a tick; the logger's part is always written)
 AGENT_MAPS_MAX_ROBOTS = 5
-# Real time: the agents' refits get what the machine has left after their cycles (an estimated
-# CYCLE_MS_ESTIMATE of CPU per agent-tick, RESULTS 15: 1.7-2.4 ms at 3-50 robots), up to
-# REFIT_BUSY_TARGET of the cores in all, and never less than REFIT_MIN_SHARE of them
-REFIT_BUSY_TARGET = 0.7
-REFIT_MIN_SHARE = 0.05
-CYCLE_MS_ESTIMATE = 2.5
 PROGRESS_TRUTH_TICKS = 50  # truth kept to score the live estimates, which lag a little
 PLAIN_PROGRESS_S = 5.0
 PROGRESS_RING = 64
@@ -206,15 +200,9 @@ def run_certs(sc: Scenario, out: Path) -> Path | None:
     return folder
 
 
-def refit_budget_ms(sc: Scenario) -> float:
-    """Each agent's refit CPU per sample when all of them share this machine: what is left of
-    ``REFIT_BUSY_TARGET`` of its cores after every agent's cycle (at least ``REFIT_MIN_SHARE`` of
-    the cores), shared equally, and never more than an agent alone would take. On 2 cores: 4 ms
-    at 3 robots and 30 Hz, 2.1 ms at 10, 0.3 ms at 50 robots and 10 Hz."""
-    cores = psutil.cpu_count(logical=True) or 1
-    n, rate = sc.robots.count, sc.speed / sc.dt
-    left = max(REFIT_BUSY_TARGET * cores * 1e3 - n * rate * CYCLE_MS_ESTIMATE, REFIT_MIN_SHARE * cores * 1e3)
-    return min(REALTIME_REFIT_MS_PER_SAMPLE, left / n / rate)
+def machine_budgets(sc: Scenario) -> Budgets:
+    """Each agent's real-time budgets when all of the scenario's agents share this machine."""
+    return Budgets.for_machine(sc.robots.count, sc.speed / sc.dt, psutil.cpu_count(logical=True) or 1)
 
 
 def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id: str,
@@ -233,11 +221,14 @@ def plan(sc: Scenario, out: Path, scenario_file: Path, entry: str, recording_id:
         world_net = ["--listen", entry]
     peer_net = ["--connect", entry] + (["--listen", "tcp/127.0.0.1:0"] if mode == "peer" else ["--listen-none"])
     maps = sc.robots.count <= AGENT_MAPS_MAX_ROBOTS
+    b = machine_budgets(sc)
+    budgets = ["--refit-budget", f"{b.refit_ms_per_sample:.4g}", "--gossip-budget", f"{b.gossip_per_s:.4g}",
+               "--first-fit-spread", str(b.first_fit_spread)]
     for rid in sc.robots.ids:
         rrd = ["--rrd", str(logs / f"agent-{rid}.rrd"), "--recording-id", recording_id, *live] if maps else []
         kids.append(Child(f"agent-{rid}", _cli("agent", *common, "--robot", rid, *peer_net,
                                               "--stats", str(logs / f"agent-{rid}.stats.json"), *rrd,
-                                              "--refit-budget", f"{refit_budget_ms(sc):.4g}", "--sched-batch",
+                                              *budgets, "--sched-batch",
                                               "--checkpoint", str(out / "checkpoints" / f"{rid}.jsonl")),
                           logs / f"agent-{rid}.log"))
     kids.append(Child("logger", _cli("logger", *common, "--out", str(out), *peer_net,

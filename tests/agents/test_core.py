@@ -10,6 +10,7 @@ import pytest
 from msgspec.structs import replace
 
 from agents.core import AgentCore
+from agents.realtime import Budgets
 from swarm.messages import ApEstimate, Gossip, MapSummary, Pose, Sense, encode
 from swarm.scenario import Scenario, load_scenario
 from tests.conftest import SCENARIOS
@@ -190,6 +191,13 @@ def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None
     assert [t for t in range(10) if big.gossip_due(t)] == [2, 7]  # staggered by robot index
     lock = AgentCore("r3", _scenario("robots.count=50", "dt=0.1"), clock=fake_clock())
     assert lock.gossip_every == 1  # lockstep: every tick, the paper's semantics
+    # 50 agents on one 2-core machine (swarm run): 50 gossips a second each, every 10th tick
+    shared = Budgets.for_machine(50, 10.0, 2)
+    assert shared.gossip_per_s == 50.0
+    one_host = AgentCore("r3", _scenario("clock=realtime", "robots.count=50", "dt=0.1"), clock=fake_clock(),
+                         budgets=shared)
+    assert one_host.gossip_every == 10 and [t for t in range(20) if one_host.gossip_due(t)] == [7, 17]
+    assert one_host.estimator.first_fit_spread == shared.first_fit_spread
 
 
 

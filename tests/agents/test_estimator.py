@@ -31,6 +31,7 @@ from agents.estimator import (
     score_weights,
     smooth_weights,
 )
+from agents.realtime import CYCLE_MS_ESTIMATE, Budgets
 from swarm.experiments.offline import run_folder
 from swarm.scenario import load_scenario
 from tests.conftest import SCENARIOS
@@ -275,9 +276,7 @@ def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) ->
     kind before it plus one more at the last one's cost: on a budget that pays for a refit in a
     few hundred samples (50 robots on two cores) the run's last refit is not paid after it."""
     rt, cpu = _kinds(False, budget)
-    # the first refit waits a seed-dependent part of the first-fit spread
-    spread = math.ceil(estimator.FIRST_FIT_MS_ESTIMATE / (estimator.FIRST_FIT_BURST * budget))
-    assert rt[0][0] == 10 + 1 % spread  # seed 1, the first AP
+    assert rt[0][0] == 10  # an agent alone on its machine does not spread its first refit
     share = {True: estimator.REALTIME_HYPER_SHARE, False: 1.0 - estimator.REALTIME_HYPER_SHARE}
     for k in range(1, len(rt)):
         n, hyper = rt[k]
@@ -289,18 +288,22 @@ def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) ->
 
 
 def test_real_time_first_refits_of_a_swarm_are_spread_over_the_burst_window() -> None:
-    """50 agents that start together (50 robots on two cores: 0.3 ms a sample) first refit over
-    consecutive samples, about as many at each; 3 robots (4 ms a sample) barely wait."""
-    def firsts(budget_ms: float, robots: int) -> list[int]:
+    """50 agents that start together on two cores first refit over consecutive samples, about as
+    many at each, at most as fast as the cores' idle part pays for them; 3 robots barely wait."""
+    def firsts(robots: int, rate_hz: float) -> list[int]:
+        share = Budgets.for_machine(robots, rate_hz, 2)
         out = []
         for k in range(robots):
             est = estimator.RobotEstimator(EstimatorConfig(), ["ap0"], seed=7000 + k, deterministic=False)
-            est.refit_budget_ms = budget_ms
+            est.refit_budget_ms, est.first_fit_spread = share.refit_ms_per_sample, share.first_fit_spread
             out.append(est._first_start("ap0"))
         return out
 
-    swarm = firsts(0.3, 50)
-    spread = math.ceil(estimator.FIRST_FIT_MS_ESTIMATE / (estimator.FIRST_FIT_BURST * 0.3))
-    assert spread >= 5 and sorted(set(swarm)) == list(range(10, 10 + spread))
+    swarm = firsts(50, 10.0)
+    spread = Budgets.for_machine(50, 10.0, 2).first_fit_spread
+    assert sorted(set(swarm)) == list(range(10, 10 + spread))
     assert max(swarm.count(n) for n in swarm) <= math.ceil(50 / spread)
-    assert max(firsts(estimator.REALTIME_REFIT_MS_PER_SAMPLE, 3)) <= 11
+    # the first fits' CPU a second, on top of the cycles', within the two cores
+    burst = 50 * estimator.FIRST_FIT_MS_ESTIMATE / (spread / 10.0)
+    assert burst + 50 * 10.0 * CYCLE_MS_ESTIMATE <= 2e3
+    assert max(firsts(3, 30.0)) <= 13
