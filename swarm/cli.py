@@ -264,6 +264,11 @@ def dispatch(args: argparse.Namespace) -> int:
 
         if args.robot not in sc.robots.ids:
             raise InputError(f"--robot: expected one of {sc.robots.ids}, got {args.robot!r}")
+        for flag, ok, want, got in (("--refit-budget", args.refit_budget > 0, "> 0", args.refit_budget),
+                                    ("--gossip-budget", args.gossip_budget > 0, "> 0", args.gossip_budget),
+                                    ("--first-fit-spread", args.first_fit_spread >= 1, ">= 1", args.first_fit_spread)):
+            if not ok:
+                raise InputError(f"{flag}: expected {want}, got {got}")
         return agent_main(sc, args.robot, ep, AgentOptions(peer_deadline_s=args.peer_deadline,
                                                            stats_file=args.stats, rrd=args.rrd,
                                                            recording_id=args.recording_id,
