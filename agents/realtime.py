@@ -21,7 +21,7 @@ GOSSIP_BUDGET_PER_S = 100.0
 # ... and what all the agents of one machine take in per second and core, in all (``swarm run``):
 # each gossip costs its receiver the router's forwarding, zenoh's rx thread, decoding and Eq. 11.
 # At 50 robots and 10 Hz on two cores, 100 a second each (4,900 a second in all) cost 2.5-2.8 ms
-# of CPU per agent-tick, 50 a second each 2.3 (RESULTS 8, "Session 28"); up to 25 robots this
+# of CPU per agent-tick, 50 a second each 2.3 (RESULTS 0, "Session 28"); up to 25 robots this
 # leaves the per-agent budget alone.
 GOSSIP_BUDGET_PER_CORE_S = 1250.0
 # Real time on one machine: the agents' refits get what the machine has left after their cycles
@@ -54,7 +54,7 @@ HYPER_STAGGER_STEPS = 16
 # (``Budgets.for_machine``): 40 samples at 50 robots and 10 Hz on two cores. Spread over 10
 # samples (at 20x the steady refit rate, the rule until session 28) the 50 first fits asked for
 # 1.5 cores on top of the cycles' 1.3 and the world's clock overran 2-5 % of its ticks, all of
-# them in ticks 14-22 (RESULTS 8, "Session 28").
+# them in ticks 14-22 (RESULTS 0, "Session 28").
 FIRST_FIT_MS_ESTIMATE = 60.0
 # Niceness of the refit worker thread: every agent's cycle comes before any refit.
 REFIT_NICE = 5
