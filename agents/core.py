@@ -102,6 +102,11 @@ ALIGN_FULL_PEERS = 10
 # map summary bytes an agent takes in per second from all its peers: above about 10 robots each
 # sender's budget shrinks below ``agent.alignment.bytes_per_s`` (map traffic grows as N^2)
 MAP_RECEIVE_BYTES_PER_S = 40_000.0
+# map summaries an agent takes in per second of run time from all its peers, at most: above 11
+# robots each sender's period grows (and its map with it, within the byte budget). At 50 robots
+# most summaries taken in every 5 s were never used (the alignment redraws 0.8 grids a second
+# there) and decoding and judging them was 12 % of an agent's CPU (RESULTS 0, session 29)
+MAP_RECEIVE_PER_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -200,10 +205,15 @@ class AgentCore:
         self.gossip_dropped = 0  # gossip the fault model (faults.gossip_drop) did not send
         self.journal: Journal | None = None  # the checkpoint, when the process keeps one
         al = scenario.agent.alignment
-        self.map_every = max(1, math.ceil(al.period_s / scenario.dt))  # ticks between map summaries
+        # ticks between map summaries: period_s, times map_stretch at large N (robots staggered
+        # map_stretch ticks apart, so the stretched period is spread over the swarm as before)
+        peers = max(1, scenario.robots.count - 1)
+        self.map_stretch = max(1, math.ceil(peers / (MAP_RECEIVE_PER_S * al.period_s)))
+        self.map_every = max(1, math.ceil(al.period_s / scenario.dt)) * self.map_stretch
         n_aps = len(scenario.access_points)
-        send_bytes_per_s = min(al.bytes_per_s, MAP_RECEIVE_BYTES_PER_S / max(1, scenario.robots.count - 1))
-        self.map_cells_max = max(1, int(send_bytes_per_s * al.period_s / (MAP_CELL_BYTES + MAP_AP_BYTES * n_aps)))
+        send_bytes_per_s = min(al.bytes_per_s, MAP_RECEIVE_BYTES_PER_S / peers)
+        self.map_cells_max = max(1, int(send_bytes_per_s * al.period_s * self.map_stretch
+                                        / (MAP_CELL_BYTES + MAP_AP_BYTES * n_aps)))
         self.own_map: CellMap | None = None  # as last published (peers align against this one)
         self.own_map_tick = -1
         self.peer_maps: dict[str, list[tuple[int, CellMap]]] = {}  # per peer: (tick, map), oldest first
@@ -432,7 +442,7 @@ class AgentCore:
 
     def _period_of(self, robot_index: int, tick: int) -> int:
         """The start of the map period holding ``tick`` (periods staggered by robot)."""
-        return tick - (tick + robot_index) % self.map_every
+        return tick - (tick + robot_index * self.map_stretch) % self.map_every
 
     def map_due(self, robot_index: int, tick: int) -> bool:
         """Whether robot ``robot_index`` publishes a map summary at ``tick``."""
@@ -462,9 +472,9 @@ class AgentCore:
         """Keep a peer's map summaries in tick order (the newest few: lockstep picks by tick)."""
         if m.robot == self.robot:
             return
-        a = len(m.aps)
-        M = np.array([[np.nan if v is None else v for v in row] for row in m.m], float).reshape(-1, a)
-        cm = CellMap(tuple(m.aps), np.column_stack([m.x, m.y]).reshape(-1, 2), M, np.array(m.n, float).reshape(-1, a))
+        shape = (len(m.x), len(m.aps))  # validated: one row of len(aps) per cell
+        M = np.array(m.m, dtype=float).reshape(shape)  # null (not heard there) becomes NaN
+        cm = CellMap(tuple(m.aps), np.column_stack([m.x, m.y]).reshape(-1, 2), M, np.array(m.n, float).reshape(shape))
         maps = self.peer_maps.setdefault(m.robot, [])
         if any(t == m.tick for t, _ in maps):
             return  # a re-send
@@ -625,6 +635,23 @@ class AgentCore:
                 out.add(r)
         return out
 
+    def _gossip_for(self, tick: int) -> dict[str, Gossip]:
+        """Each peer's gossip for ``tick`` (:meth:`_peer_gossip`), in robot order. Real time reads
+        each peer's newest inline: 49 method calls a tick at 50 robots were a tenth of finish."""
+        peers = self.peers
+        if self.lockstep:
+            return {rid: g for rid in self._peer_order if (g := self._peer_gossip(tick, peers[rid])) is not None}
+        out: dict[str, Gossip] = {}
+        for rid in self._peer_order:
+            p = peers[rid]
+            g = p.latest
+            if g is None or g.tick > tick:
+                g = self._peer_gossip(tick, p)
+                if g is None:
+                    continue
+            out[rid] = g
+        return out
+
     def _peer_gossip(self, tick: int, peer: PeerState) -> Gossip | None:
         if self.lockstep and tick in peer.by_tick:
             return peer.by_tick[tick]
@@ -642,7 +669,7 @@ class AgentCore:
                        self.pose[:2], self.heading.mean, self.heading.var)
         if len(self._peer_order) != len(self.peers):
             self._peer_order = sorted(self.peers, key=_robot_index)
-        gossip = {rid: g for rid in self._peer_order if (g := self._peer_gossip(tick, self.peers[rid])) is not None}
+        gossip = self._gossip_for(tick)
         fixes, changed = self._eq11(me, gossip)
         fixes = self._align_all(fixes, changed, gossip, tick)
         self._judge_ap_claims(gossip, tick)

@@ -14,6 +14,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -204,7 +205,7 @@ class AgentLoop:
         else:
             self.pending, self.deadline = msg.tick, time.monotonic() + self.opts.peer_deadline_s
 
-    def maybe_finish(self, live_agents: set[str], expected: set[str]) -> None:
+    def maybe_finish(self, live_agents: AbstractSet[str], expected: set[str]) -> None:
         if self.pending is None:
             return
         waiting = self.core.waiting_for(self.pending, expected & live_agents) if self.core.lockstep else set()

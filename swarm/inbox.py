@@ -85,7 +85,10 @@ class Inbox:
 
     def __init__(self, keys: KeySpace, maxsize: int = 100_000) -> None:
         self.keys = keys
-        self._q: queue.Queue[Raw] = queue.Queue(maxsize=maxsize)
+        # a SimpleQueue (C, no condition variable): the main loop waits on it every turn, and
+        # queue.Queue's locking was a twentieth of a 50-robot agent's main thread
+        self._q: queue.SimpleQueue[Raw] = queue.SimpleQueue()
+        self._maxsize = maxsize  # 0: unbounded
         self._lock = threading.Lock()
         self.received = 0
         self.rejected: Counter[str] = Counter()
@@ -99,16 +102,13 @@ class Inbox:
         """A zenoh subscriber callback that only enqueues (never blocks zenoh's thread long)."""
 
         def on_sample(sample: Any) -> None:
-            try:
-                self._q.put_nowait(Raw(channel, str(sample.key_expr), sample.payload.to_bytes(), _source(sample)))
-            except queue.Full:
+            if self._maxsize and self._q.qsize() >= self._maxsize:
                 with self._lock:
                     self.rejected["overflow"] += 1
+                return
+            self._q.put(Raw(channel, str(sample.key_expr), sample.payload.to_bytes(), _source(sample)))
 
         return on_sample
-
-    def put_raw(self, raw: Raw) -> None:
-        self._q.put(raw)
 
     def validate(self, raw: Raw) -> Message | None:
         """Decode and check one raw sample; None (counted and logged) when rejected."""
@@ -162,11 +162,9 @@ class Inbox:
     def take_ready(self, limit: int) -> list[tuple[str, Message]]:
         """Up to ``limit`` valid messages already queued or pulled, without waiting."""
         raws: list[Raw] = []
-        for _ in range(limit):
-            try:
-                raws.append(self._q.get_nowait())
-            except queue.Empty:
-                break
+        q = self._q
+        while len(raws) < limit and not q.empty():
+            raws.append(q.get_nowait())  # the main loop is the only consumer: it is there
         for channel, sub, latest_only in self._pulls:
             got: list[Raw] = []
             while len(raws) + len(got) < limit:

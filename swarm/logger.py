@@ -20,6 +20,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -125,7 +126,7 @@ class Recorder:
     def on_end(self, m: End) -> None:
         self.end = m
 
-    def waiting_for(self, alive_agents: set[str]) -> set[str]:
+    def waiting_for(self, alive_agents: AbstractSet[str]) -> set[str]:
         """After the end mark: the live agents whose estimate of the last tick is not in yet."""
         if self.end is None:
             return set(self.sc.robots.ids)

@@ -86,6 +86,8 @@ class Liveliness:
         self._lock = threading.Lock()
         self._alive: set[tuple[str, str]] = set()
         self.events: list[tuple[str, str, bool]] = []
+        self._version = 0  # liveliness changes seen: alive() is asked every loop turn, they are rare
+        self._cache: dict[str, tuple[int, frozenset[str]]] = {}
         self.keys = keys
         self._sub = session.liveliness().declare_subscriber(keys.alive_all(), self._on, history=True)
 
@@ -98,10 +100,15 @@ class Liveliness:
         with self._lock:
             (self._alive.add if alive else self._alive.discard)((role, ident))
             self.events.append((role, ident, alive))
+            self._version += 1
 
-    def alive(self, role: str) -> set[str]:
+    def alive(self, role: str) -> frozenset[str]:
+        hit = self._cache.get(role)
+        if hit is not None and hit[0] == self._version:
+            return hit[1]
         with self._lock:
-            return {i for r, i in self._alive if r == role}
+            out = self._cache[role] = (self._version, frozenset(i for r, i in self._alive if r == role))
+        return out[1]
 
     def drain_events(self) -> list[tuple[str, str, bool]]:
         with self._lock:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from msgspec.structs import replace
 
-from agents.core import AgentCore
+from agents.core import MAP_RECEIVE_PER_S, AgentCore
 from agents.realtime import Budgets
 from swarm.messages import ApEstimate, Gossip, MapSummary, Pose, Sense, encode
 from swarm.scenario import Scenario, load_scenario
@@ -199,6 +199,24 @@ def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None
     assert one_host.gossip_every == 10 and [t for t in range(20) if one_host.gossip_due(t)] == [7, 17]
     assert one_host.estimator.first_fit_spread == shared.first_fit_spread
 
+
+@pytest.mark.parametrize(("robots", "every"), [(3, 50), (11, 50), (12, 100), (50, 250)])
+def test_map_summaries_taken_in_at_most_two_a_second(robots: int, every: int) -> None:
+    """Each robot publishes one map summary a period; above 11 robots the period grows so an
+    agent takes in at most MAP_RECEIVE_PER_S (2) a second from all its peers, staggered over the
+    period, each map holding the bytes of the longer period (within the sender's budget)."""
+    sc = _scenario(f"robots.count={robots}", "dt=0.1", "ticks=1000")  # period_s 5: 50 ticks
+    cores = [AgentCore(f"r{i}", sc, clock=fake_clock()) for i in range(robots)]
+    assert {c.map_every for c in cores} == {every}
+    period_s = every * sc.dt
+    published = sorted(t for c in cores[1:] for t in range(every, 3 * every) if c.map_due(c.index, t))
+    assert len(published) == 2 * (robots - 1)  # r0's peers, once a period each
+    assert (robots - 1) / period_s <= MAP_RECEIVE_PER_S or robots <= 11
+    if robots == 50:  # 5 ticks apart: no second of run time takes in more than 2
+        assert max(sum(1 for t in published if s <= t < s + 10) for s in range(every, 2 * every)) <= 2
+    budget = min(sc.agent.alignment.bytes_per_s, 40_000 / (robots - 1))  # bytes/s a sender may send
+    sent = cores[0].map_cells_max * (16 + 12 * len(sc.access_points)) / period_s
+    assert 0.95 * budget <= sent <= budget
 
 
 @pytest.mark.serial  # reads measured CPU time

@@ -105,6 +105,23 @@ def test_pulled_channel_keeps_each_keys_newest_and_validates_it() -> None:
     assert [m.tick for _, m in every.take_ready(100)] == [1, 2]  # lockstep: all of them, in order
 
 
+def test_callback_queue_is_bounded_and_counts_what_it_refuses() -> None:
+    keys = KeySpace("t")
+    inbox = Inbox(keys, maxsize=2)
+    on_cmd = inbox.callback("cmd")
+    for tick in range(5):
+        on_cmd(_Sample(keys.cmd("r0"), encode(Cmd(v=1, robot="r0", tick=tick, linear=0.0, angular=0.0))))
+    assert inbox.pending == 2 and inbox.rejected["overflow"] == 3
+    first = inbox.take(timeout=1.0)
+    assert first is not None and first[1].tick == 0  # in order, the first ones kept
+    assert [m.tick for _, m in inbox.take_ready(100)] == [1] and inbox.take(timeout=0.0) is None
+    unbounded = Inbox(keys, maxsize=0)  # the logger's: never refuses
+    for tick in range(5):
+        unbounded.callback("cmd")(_Sample(keys.cmd("r0"), encode(Cmd(v=1, robot="r0", tick=tick, linear=0.0,
+                                                                      angular=0.0))))
+    assert unbounded.pending == 5 and not unbounded.rejected
+
+
 def test_two_sessions_speaking_for_one_robot_are_counted(monkeypatch) -> None:
     import swarm.inbox as inbox_mod
     from swarm.inbox import SOURCE_WINDOW_S, Raw
