@@ -87,8 +87,9 @@ class RelativeFix:
     finite: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        ok = all(math.isfinite(v) for v in (*self.position, *self.cov[0], *self.cov[1]))
-        object.__setattr__(self, "finite", ok)
+        (x, y), ((a, b), (c, d)) = self.position, self.cov
+        fin = math.isfinite  # unrolled: an agent makes a few fixes every tick
+        object.__setattr__(self, "finite", fin(x) and fin(y) and fin(a) and fin(b) and fin(c) and fin(d))
 
 
 def _cov2(S: Array | float, shape: tuple[int, ...]) -> Array:

@@ -9,6 +9,8 @@ information of every sample, which is what a long run needs; the cost is O(M) pe
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -18,9 +20,11 @@ Array = NDArray[np.float64]
 
 
 def _d2(X: Array, x: Array) -> Array:
-    """Squared distances of the rows of ``X`` to ``x`` (exact differences: symmetric)."""
+    """Squared distances of the rows of ``X`` to ``x`` (exact differences: symmetric). Three
+    array operations: an agent adds a sample every tick, where numpy's per-call cost is the work."""
     d = X - x
-    return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+    np.square(d, out=d)
+    return d.sum(1)  # two terms: dx^2 + dy^2, rounded once, as written out
 
 
 class SampleSet:
@@ -69,16 +73,17 @@ class SampleSet:
 
     def add(self, x: Array | tuple[float, float], y: float) -> None:
         x = np.asarray(x, dtype=float).reshape(2)
-        if not (np.isfinite(x).all() and np.isfinite(y)):
+        x0, x1, y = float(x[0]), float(x[1]), float(y)
+        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(y)):
             raise EstimationError(f"sample: expected finite position and RSSI, got x={x}, y={y}")
         n = self._n
         if n:
             d = _d2(self._X[:n], x)
             nn_d2, nn = self._nn_d2[:n], self._nn[:n]
             closer = d < nn_d2
-            nn_d2[closer] = d[closer]
-            nn[closer] = n
-            k = int(np.argmin(d))
+            np.copyto(nn_d2, d, where=closer)
+            np.copyto(nn, n, where=closer)
+            k = int(d.argmin())
             self._nn_d2[n], self._nn[n] = d[k], k
         else:
             self._nn_d2[n], self._nn[n] = np.inf, 0

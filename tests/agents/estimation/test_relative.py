@@ -3,11 +3,14 @@ covariance symmetric PSD; multi-AP fusion."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.estimation.relative import FrameView, fuse, locate_neighbor, relative_position, rot
+from agents.estimation.relative import FrameView, RelativeFix, fuse, locate_neighbor, relative_position, rot
 
 coord = st.floats(-10, 10, allow_nan=False)
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
@@ -92,3 +95,14 @@ def test_peer_by_peer_eq11_matches_the_array_form() -> None:
         np.testing.assert_allclose(fix.position, p, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(fix.cov, S, rtol=1e-12, atol=1e-12)
     assert len({f.aps_used for f in got.values()}) == 3  # one AP, the other, and both fused
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_fix_knows_whether_every_number_is_finite(bad: float) -> None:
+    ok = RelativeFix((1e308, 1e308), ((1e308, 0.0), (0.0, 1e308)), ("ap0",))
+    assert ok.finite  # large is not infinite (a sum of them would be)
+    for k in range(6):
+        v = [1.0, 2.0, 0.5, 0.1, 0.1, 0.4]
+        v[k] = bad
+        fix = RelativeFix((v[0], v[1]), ((v[2], v[3]), (v[4], v[5])), ("ap0",))
+        assert not fix.finite, k
