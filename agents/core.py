@@ -71,6 +71,11 @@ BLOCKED_MEMORY = 16  # explore: the last blocked ways remembered (the walls a ro
 RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for the others
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
+WIRE_M_DECIMALS = 4  # positions on the wire: 0.1 mm
+# a neighbour's variance widened for its age, on the wire: what it adds (r^2 / 4 >= 1e-4 m^2 at
+# one tick of 0.2 m/s and 10 Hz) is far above the rounding, so the rounded PSD matrix stays PSD
+WIDENED_VAR_DECIMALS = 6
+WIDENED_VAR_MIN = 10.0**-WIDENED_VAR_DECIMALS
 MAP_LAG_TICKS = 3  # lockstep: a map summary published at tick t is used from tick t + 3 (deterministic)
 MAP_CELL_BYTES = 16  # JSON bytes of a map cell's position, plus MAP_AP_BYTES per AP
 MAP_AP_BYTES = 12
@@ -187,6 +192,8 @@ class AgentCore:
         self._gossip: Gossip | None = None
         self._result: tuple[Estimate, Cmd] | None = None
         self._wire_cache: dict[str, tuple[ApFix, ApEstimate, ChannelSummary | None]] = {}
+        # per peer: (fix, its position and covariance rounded for the wire)
+        self._neighbor_wire: dict[str, tuple[RelativeFix, float, float, float, float, float]] = {}
         self._made: dict[int, Gossip] = {}  # own gossip by tick
         # real time: each agent gossips every k-th tick (staggered by robot), k chosen so every
         # agent takes in at most its gossip budget a second: gossip traffic grows as N^2, and a
@@ -364,7 +371,7 @@ class AgentCore:
         hit = self._wire_cache.get(ap)
         if hit is not None and hit[0] is f:
             return hit[1], hit[2]
-        est = ApEstimate(x=round(f.x, 4), y=round(f.y, 4), var=_sig(f.var),
+        est = ApEstimate(x=round(f.x, WIRE_M_DECIMALS), y=round(f.y, WIRE_M_DECIMALS), var=_sig(f.var),
                          cov=_psd_round(f.cov) if f.cov is not None else None)
         channel = None
         # a Gaussian summary of the channel is honest only once the AP is roughly located:
@@ -821,24 +828,31 @@ class AgentCore:
         up to ``age * max_speed * dt`` in any direction: a uniform disc of that radius, r^2 / 4 per
         axis), then, for a peer named for an AP claim its own map contradicts, by the arena (it
         may be anywhere). Eq. 11 of validated, finite inputs is finite; a non-finite fix is
-        dropped here rather than sent."""
+        dropped here rather than sent. Rounded as gossip is (0.1 mm, 4 significant digits of a
+        PSD covariance, once per fix; a widened variance to 1e-6 m^2, which keeps it PSD): the
+        logger writes 2,450 of them a tick at 50 robots, and formatting 17-digit floats was a
+        third of a core (RESULTS 0, session 29)."""
         step = self.sc.robots.max_speed * self.sc.dt
         anywhere = {rid for rid in self.trust.suspects if self.trust.named(rid, "ap_claim")}
+        wire = self._neighbor_wire
         out = {}
         for rid in sorted(fixes):
             f = fixes[rid]
             if not f.finite:
                 continue
-            age = tick - gossip[rid].tick
-            (xx, xy), (yx, yy) = f.cov
-            if age > 0:
-                r = age * step
-                xx, yy = xx + r * r / 4.0, yy + r * r / 4.0
-            else:
-                age = 0
-            if rid in anywhere:
-                xx, yy = xx + self.suspect_var, yy + self.suspect_var
-            out[rid] = Neighbor(x=f.position[0], y=f.position[1], cov=((xx, xy), (yx, yy)), age_ticks=age)
+            hit = wire.get(rid)
+            if hit is None or hit[0] is not f:
+                (cxx, cxy), (_, cyy) = f.cov
+                hit = wire[rid] = (f, round(f.position[0], WIRE_M_DECIMALS), round(f.position[1], WIRE_M_DECIMALS),
+                                   *_psd_round((cxx, cxy, cyy)))
+            _, x, y, xx, xy, yy = hit
+            age = max(tick - gossip[rid].tick, 0)
+            q = (age * step) ** 2 / 4.0 + (self.suspect_var if rid in anywhere else 0.0)
+            if q > WIDENED_VAR_MIN:  # rounded down by at most half of WIDENED_VAR_MIN: still wider
+                xx, yy = round(xx + q, WIDENED_VAR_DECIMALS), round(yy + q, WIDENED_VAR_DECIMALS)
+            elif q > 0.0:
+                xx, yy = xx + q, yy + q
+            out[rid] = Neighbor(x=x, y=y, cov=((xx, xy), (xy, yy)), age_ticks=age)
         return out
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:

@@ -98,10 +98,21 @@ def test_gossip_latest_by_seq_and_eq11_neighbor() -> None:
     n = est.neighbors["r1"]
     # Eq. 11 by hand: p = p_i^AP + R(frame_i -> frame_j) (p_j - p_j^AP); both frames have heading 0.25
     fix = core.fixes["ap0"]
-    assert (n.x, n.y) == pytest.approx((fix.x + 0.2 - 1.0, fix.y - 0.1 - 1.0), abs=1e-9)
+    # on the wire to 0.1 mm (and the rounding is all that differs)
+    assert (n.x, n.y) == pytest.approx((fix.x + 0.2 - 1.0, fix.y - 0.1 - 1.0), abs=0.5e-4 + 1e-12)
+    assert (n.x, n.y) == (round(n.x, 4), round(n.y, 4))
     assert n.age_ticks == 0
     cov = np.array(n.cov)
-    assert np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)
+    assert np.array_equal(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)
+    exact = core._eq11_out["r1"].cov  # before rounding: 4 significant digits
+    assert np.allclose(cov, exact, rtol=2e-3, atol=0.0)  # the off-diagonal also shrunk 0.1 % (PSD)
+    core.on_sense(_sense(41, rng))
+    core.on_sense(_sense(42, rng))  # two ticks on, no new gossip: the same fix, widened for its age
+    aged = core.finish(42)[0].neighbors["r1"]
+    assert aged.age_ticks == 2 and (aged.x, aged.y) == (n.x, n.y)
+    grow = (2 * core.sc.robots.max_speed * core.sc.dt) ** 2 / 4.0
+    assert aged.cov[0][0] == pytest.approx(n.cov[0][0] + grow, abs=0.5e-6) and aged.cov[0][1] == n.cov[0][1]
+    assert np.all(np.linalg.eigvalsh(np.array(aged.cov)) > np.linalg.eigvalsh(cov))
     core.close()
 
 
@@ -136,7 +147,7 @@ def test_lockstep_uses_the_peers_gossip_of_the_same_tick() -> None:
     core.on_gossip(_gossip("r1", 12, 31, ap=(3.0, 3.0)))  # a fast peer is already one tick ahead
     est, _ = core.finish(30)
     fix = core.fixes["ap0"]
-    assert est.neighbors["r1"].x == pytest.approx(fix.x + 0.2 - 2.0, abs=1e-9)
+    assert est.neighbors["r1"].x == pytest.approx(fix.x + 0.2 - 2.0, abs=0.5e-4 + 1e-12)  # 0.1 mm on the wire
     core.close()
 
 
