@@ -72,10 +72,7 @@ RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for th
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
 WIRE_M_DECIMALS = 4  # positions on the wire: 0.1 mm
-# a neighbour's variance widened for its age, on the wire: what it adds (r^2 / 4 >= 1e-4 m^2 at
-# one tick of 0.2 m/s and 10 Hz) is far above the rounding, so the rounded PSD matrix stays PSD
-WIDENED_VAR_DECIMALS = 6
-WIDENED_VAR_MIN = 10.0**-WIDENED_VAR_DECIMALS
+UM2 = 1e6  # a neighbour's variances on the wire are whole square micrometres (m^2 times this)
 MAP_LAG_TICKS = 3  # lockstep: a map summary published at tick t is used from tick t + 3 (deterministic)
 MAP_CELL_BYTES = 16  # JSON bytes of a map cell's position, plus MAP_AP_BYTES per AP
 MAP_AP_BYTES = 12
@@ -193,7 +190,8 @@ class AgentCore:
         self._result: tuple[Estimate, Cmd] | None = None
         self._wire_cache: dict[str, tuple[ApFix, ApEstimate, ChannelSummary | None]] = {}
         # per peer: (fix, its position and covariance rounded for the wire)
-        self._neighbor_wire: dict[str, tuple[RelativeFix, float, float, float, float, float]] = {}
+        self._neighbor_wire: dict[str, tuple[RelativeFix, float, float, int, float, int]] = {}
+        self._widen_um2: dict[int, int] = {}  # age in ticks -> what it adds to each variance (um^2)
         self._made: dict[int, Gossip] = {}  # own gossip by tick
         # real time: each agent gossips every k-th tick (staggered by robot), k chosen so every
         # agent takes in at most its gossip budget a second: gossip traffic grows as N^2, and a
@@ -828,13 +826,14 @@ class AgentCore:
         up to ``age * max_speed * dt`` in any direction: a uniform disc of that radius, r^2 / 4 per
         axis), then, for a peer named for an AP claim its own map contradicts, by the arena (it
         may be anywhere). Eq. 11 of validated, finite inputs is finite; a non-finite fix is
-        dropped here rather than sent. Rounded as gossip is (0.1 mm, 4 significant digits of a
-        PSD covariance, once per fix; a widened variance to 1e-6 m^2, which keeps it PSD): the
+        dropped here rather than sent. Rounded for the wire as gossip is, once per fix (0.1 mm; 4
+        significant digits of a PSD covariance, its variances then rounded up to whole square
+        micrometres, to which the widening adds whole ones: still PSD, and short decimals): the
         logger writes 2,450 of them a tick at 50 robots, and formatting 17-digit floats was a
         third of a core (RESULTS 0, session 29)."""
         step = self.sc.robots.max_speed * self.sc.dt
         anywhere = {rid for rid in self.trust.suspects if self.trust.named(rid, "ap_claim")}
-        wire = self._neighbor_wire
+        wire, widen = self._neighbor_wire, self._widen_um2
         out = {}
         for rid in sorted(fixes):
             f = fixes[rid]
@@ -843,16 +842,17 @@ class AgentCore:
             hit = wire.get(rid)
             if hit is None or hit[0] is not f:
                 (cxx, cxy), (_, cyy) = f.cov
+                sxx, sxy, syy = _psd_round((cxx, cxy, cyy))
                 hit = wire[rid] = (f, round(f.position[0], WIRE_M_DECIMALS), round(f.position[1], WIRE_M_DECIMALS),
-                                   *_psd_round((cxx, cxy, cyy)))
-            _, x, y, xx, xy, yy = hit
+                                   math.ceil(sxx * UM2), sxy, math.ceil(syy * UM2))
+            _, x, y, kxx, xy, kyy = hit
             age = max(tick - gossip[rid].tick, 0)
-            q = (age * step) ** 2 / 4.0 + (self.suspect_var if rid in anywhere else 0.0)
-            if q > WIDENED_VAR_MIN:  # rounded down by at most half of WIDENED_VAR_MIN: still wider
-                xx, yy = round(xx + q, WIDENED_VAR_DECIMALS), round(yy + q, WIDENED_VAR_DECIMALS)
-            elif q > 0.0:
-                xx, yy = xx + q, yy + q
-            out[rid] = Neighbor(x=x, y=y, cov=((xx, xy), (xy, yy)), age_ticks=age)
+            k = widen.get(age)
+            if k is None:
+                k = widen[age] = math.ceil((age * step) ** 2 / 4.0 * UM2)
+            if rid in anywhere:
+                k += math.ceil(self.suspect_var * UM2)
+            out[rid] = Neighbor(x=x, y=y, cov=(((kxx + k) / UM2, xy), (xy, (kyy + k) / UM2)), age_ticks=age)
         return out
 
     def _behave(self, neighbors: dict[str, Neighbor]) -> tuple[float, float]:
