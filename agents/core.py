@@ -72,7 +72,8 @@ RENDEZVOUS_EXPLORE_SAMPLES = 150  # about 5 s of exploring before heading for th
 EXPLORE_LAG_TICKS = 3  # lockstep: a goal asked of the worker at tick t is taken at t + 3 (deterministic)
 PSD_ROUND_TRIES = 50  # shrinks of a rounded covariance's off-diagonal before it is dropped
 WIRE_M_DECIMALS = 4  # positions on the wire: 0.1 mm
-UM2 = 1e6  # a neighbour's variances on the wire are whole square micrometres (m^2 times this)
+WIRE_PER_M = 10.0**WIRE_M_DECIMALS
+UM2 = 1e6  # a neighbour's covariance on the wire is in whole square micrometres (m^2 times this)
 MAP_LAG_TICKS = 3  # lockstep: a map summary published at tick t is used from tick t + 3 (deterministic)
 MAP_CELL_BYTES = 16  # JSON bytes of a map cell's position, plus MAP_AP_BYTES per AP
 MAP_AP_BYTES = 12
@@ -826,11 +827,9 @@ class AgentCore:
         up to ``age * max_speed * dt`` in any direction: a uniform disc of that radius, r^2 / 4 per
         axis), then, for a peer named for an AP claim its own map contradicts, by the arena (it
         may be anywhere). Eq. 11 of validated, finite inputs is finite; a non-finite fix is
-        dropped here rather than sent. Rounded for the wire as gossip is, once per fix (0.1 mm; 4
-        significant digits of a PSD covariance, its variances then rounded up to whole square
-        micrometres, to which the widening adds whole ones: still PSD, and short decimals): the
-        logger writes 2,450 of them a tick at 50 robots, and formatting 17-digit floats was a
-        third of a core (RESULTS 0, session 29)."""
+        dropped here rather than sent. Rounded for the wire (:func:`_wire_fix`, once per fix; the
+        widening adds whole square micrometres): the logger writes 2,450 of them a tick at 50
+        robots, and formatting 17-digit floats was a third of a core (RESULTS 0, session 29)."""
         step = self.sc.robots.max_speed * self.sc.dt
         anywhere = {rid for rid in self.trust.suspects if self.trust.named(rid, "ap_claim")}
         wire, widen = self._neighbor_wire, self._widen_um2
@@ -841,10 +840,7 @@ class AgentCore:
                 continue
             hit = wire.get(rid)
             if hit is None or hit[0] is not f:
-                (cxx, cxy), (_, cyy) = f.cov
-                sxx, sxy, syy = _psd_round((cxx, cxy, cyy))
-                hit = wire[rid] = (f, round(f.position[0], WIRE_M_DECIMALS), round(f.position[1], WIRE_M_DECIMALS),
-                                   math.ceil(sxx * UM2), sxy, math.ceil(syy * UM2))
+                hit = wire[rid] = _wire_fix(f)
             _, x, y, kxx, xy, kyy = hit
             age = max(tick - gossip[rid].tick, 0)
             k = widen.get(age)
@@ -955,6 +951,16 @@ def _same_heading(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
 
 def _robot_index(rid: str) -> int:
     return int(rid[1:])
+
+
+def _wire_fix(f: RelativeFix) -> tuple[RelativeFix, float, float, int, float, int]:
+    """A fix's position to 0.1 mm and its covariance in square micrometres for the wire (short
+    decimals): the variances rounded up (as integers, so the age's widening adds exactly), the
+    covariance toward zero, so a PSD matrix stays PSD. Integer arithmetic: ``round(v, n)`` costs
+    ten times as much, and an agent makes a dozen of these a tick."""
+    (x, y), ((cxx, cxy), (_, cyy)) = f.position, f.cov
+    return (f, round(x * WIRE_PER_M) / WIRE_PER_M, round(y * WIRE_PER_M) / WIRE_PER_M,
+            math.ceil(cxx * UM2), int(cxy * UM2) / UM2, math.ceil(cyy * UM2))
 
 
 def _sig(v: float) -> float:

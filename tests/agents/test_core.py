@@ -104,8 +104,10 @@ def test_gossip_latest_by_seq_and_eq11_neighbor() -> None:
     assert n.age_ticks == 0
     cov = np.array(n.cov)
     assert np.array_equal(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)
-    exact = core._eq11_out["r1"].cov  # before rounding: 4 significant digits
-    assert np.allclose(cov, exact, rtol=2e-3, atol=0.0)  # the off-diagonal also shrunk 0.1 % (PSD)
+    # before rounding: variances rounded up, the covariance toward zero, to whole square micrometres
+    (exx, exy), (_, eyy) = core._eq11_out["r1"].cov
+    assert 0.0 <= cov[0, 0] - exx < 1e-6 and 0.0 <= cov[1, 1] - eyy < 1e-6 and 0.0 <= abs(exy) - abs(cov[0, 1]) < 1e-6
+    assert all(len(repr(v)) <= 10 for row in n.cov for v in row)  # short decimals for the CSV
     core.on_sense(_sense(41, rng))
     core.on_sense(_sense(42, rng))  # two ticks on, no new gossip: the same fix, widened for its age
     aged = core.finish(42)[0].neighbors["r1"]
