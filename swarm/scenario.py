@@ -156,7 +156,8 @@ class HGPConfig(_Frozen):
 
 class AlignmentConfig(_Frozen):
     """Cooperative map alignment (README): each agent publishes its RSSI map summary every
-    ``period_s`` seconds of run time (longer if it would exceed ``bytes_per_s``), and multiplies
+    ``period_s`` seconds of run time (a whole multiple of it above 11 robots, so that an agent
+    takes in at most 2 a second; up to ``bytes_per_s`` times the period in size), and multiplies
     the maps' evidence about a peer's frame offset with the Eq. 11 Gaussian."""
 
     enabled: bool = True
