@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,13 +53,38 @@ class WorldOptions:
     checkpoint: str | None = None  # the state journal; an existing one means a restart: resume from it
 
 
-def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: float) -> None:
-    """Stay up (the agents stop when the world leaves) until the logger has drained and left."""
-    t0 = time.monotonic()
-    while alive.alive("logger") and not stop.is_set() and time.monotonic() - t0 < limit_s:
-        time.sleep(0.05)
-    if alive.alive("logger") and not stop.is_set():
-        log.warning("the logger is still draining after %.0f s; leaving", limit_s)
+END_RESEND_S = 0.5  # the end mark again this often while the world waits for the logger
+LOGGER_REJOIN_S = 10.0  # how long a logger not there at the end mark may take to come back
+LOGGER_POLL_S = 0.05
+
+
+def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: float, send_end: Callable[[], None],
+                         rejoin_s: float = LOGGER_REJOIN_S, clock: Callable[[], float] = time.monotonic,
+                         sleep: Callable[[float], None] = time.sleep) -> int:
+    """Stay up (the agents stop when the world leaves) until the logger has drained and left,
+    sending the end mark again every END_RESEND_S meanwhile. A logger not there at the end mark
+    is waited for up to ``rejoin_s``: its session dropped and is coming back (on a saturated
+    machine a logger a full batch behind let its 3 s lease expire, and a world that left at once
+    left it waiting 600 s for an end mark it had missed). Returns how often the mark went again."""
+    t0 = last = clock()
+    resent = 0
+    seen = False  # the logger was there after the end mark
+    while not stop.is_set():
+        now = clock()
+        if alive.alive("logger"):
+            seen = True
+            if now - t0 >= limit_s:
+                log.warning("the logger is still draining after %.0f s; leaving", limit_s)
+                break
+        elif seen or now - t0 >= rejoin_s:
+            break  # it drained and left, or it never came back
+        if now - last >= END_RESEND_S:
+            send_end()
+            resent, last = resent + 1, now
+        sleep(LOGGER_POLL_S)
+    if not seen and not stop.is_set():
+        log.warning("no logger within %.0f s of the end mark; leaving", rejoin_s)
+    return resent
 
 
 class LoggerWait:
@@ -200,10 +226,11 @@ def main(sc: Scenario, ep: Endpoints, opts: WorldOptions) -> int:
             stats["ticks_completed"] = tick + 1
         stats["wall_s"] = round(time.monotonic() - t_run, 3)  # tick 0 to the last tick
         stats["put_wall_s"] = round(stats["put_wall_s"], 3)
-        end_pub.put(encode(End(v=1, ticks_completed=stats["ticks_completed"])))
+        end = encode(End(v=1, ticks_completed=stats["ticks_completed"]))
+        end_pub.put(end)
         stats["sent"] += 1
         if opts.wait_logger:
-            _wait_logger_drained(alive, stop, opts.logger_drain_s)
+            stats["end_resends"] = _wait_logger_drained(alive, stop, opts.logger_drain_s, lambda: end_pub.put(end))
         stats.update(received=inbox.received, rejected=inbox.rejected_total + book.rejected,
                      duplicates=book.duplicates, history_queries=history.answered + truths.answered, **process_usage())
         log.info("done: %s", stats)
