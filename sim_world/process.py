@@ -63,9 +63,9 @@ def _wait_logger_drained(alive: Liveliness, stop: threading.Event, limit_s: floa
                          sleep: Callable[[float], None] = time.sleep) -> int:
     """Stay up (the agents stop when the world leaves) until the logger has drained and left,
     sending the end mark again every END_RESEND_S meanwhile. A logger not there at the end mark
-    is waited for up to ``rejoin_s``: its session dropped and is coming back (on a saturated
-    machine a logger a full batch behind let its 3 s lease expire, and a world that left at once
-    left it waiting 600 s for an end mark it had missed). Returns how often the mark went again."""
+    is waited for up to ``rejoin_s``: its session dropped and is coming back (seen twice in
+    50-robot runs, cause unknown: RESULTS 0, session 29; a world that left at once left it
+    waiting 600 s for an end mark it had missed). Returns how often the mark went again."""
     t0 = last = clock()
     resent = 0
     seen = False  # the logger was there after the end mark
