@@ -23,6 +23,7 @@ from agents.estimation.ap_posterior import (
     BASE_PRIOR,
     ApPosterior,
     DenseNoise,
+    DistanceRows,
     Gaussian2,
     PriorBox,
     ap_posterior,
@@ -40,7 +41,7 @@ from agents.estimation.gp import (
     fit_model,
 )
 from agents.estimation.hgp import SourceEstimate, hgp_search
-from agents.estimation.kernels import KernelName, kernel
+from agents.estimation.kernels import KernelName, kernel_from_sqdist, sqdist
 from agents.estimation.samples import SampleSet
 from agents.realtime import (
     FIRST_FIT_MS_ESTIMATE,
@@ -167,6 +168,7 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     ``AgentCore._swarm_room``, or this robot's own verdicts so far: ``RobotEstimator.room_verdict``).
     Pure: safe in a worker thread."""
     rounds = FIRST_FIT_ROUNDS if c_hat is None else int(refit_hyper)
+    shared = Shared.of(X)
     if not (swarm_room or room_scale_field(models, starts)):
         models = tuple(replace(m, discrepancy_std_db=0.0) for m in models)
     k = len(models)
@@ -174,7 +176,7 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     hypers = starts
     scores: tuple[float, ...] = ()
     if rounds:
-        fits = [_fit_hyper(m, X, y, w, h0, prior, box, grid, levels, c_hat, rng, max_fit_samples, rounds)
+        fits = [_fit_hyper(m, X, y, w, h0, prior, box, grid, levels, c_hat, rng, max_fit_samples, rounds, shared)
                 for m, h0 in zip(models, starts, strict=True)]
         hypers, posts = tuple(h for h, _ in fits), [p for _, p in fits]
         if k > 1:
@@ -190,7 +192,7 @@ def fit_bayes(models: tuple[ResidualModel, ...], X: Array, y: Array, w: Array, s
     for i, (m, h) in enumerate(zip(models, hypers, strict=True)):
         spread = spreads[i] if i < len(spreads) else None
         if weights[i] >= MIX_MIN_WEIGHT:
-            post = posts[i] or _posterior(m, X, y, w, h, prior, box, grid, levels)
+            post = posts[i] or _posterior(m, X, y, w, h, prior, box, grid, levels, shared)
             if spread is None:
                 spread = jackknife_spread(m, X, y, w, h, prior, box, grid, levels)
             parts.append((weights[i], inflate(post, spread)))
@@ -247,17 +249,17 @@ def _drop_light(p: Array) -> tuple[float, ...]:
 
 def _fit_hyper(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
                box: PriorBox, grid: int, levels: int, c_hat: Array | None, rng: np.random.Generator,
-               max_fit_samples: int | None, rounds: int) -> tuple[Hyper, ApPosterior]:
+               max_fit_samples: int | None, rounds: int, shared: Shared | None = None) -> tuple[Hyper, ApPosterior]:
     """``rounds`` alternations of (posterior mode, hyperparameters), then the posterior."""
     for _ in range(rounds):
         if c_hat is None:
-            c_hat = _posterior(m, X, y, w, hyper, prior, box, grid, levels).mode
+            c_hat = _posterior(m, X, y, w, hyper, prior, box, grid, levels, shared).mode
         H, r = _basis(X, y, prior, c_hat)
         hyper = fit_hyperparameters(m.kind, X, r, hyper, rng, 0, max_fit_samples, (H, prior.cov), 1.0 / w,
                                     bounds=BAYES_BOUNDS, starts=BAYES_STARTS, screen=True,
                                     hyper_prior=m.hyper_prior)
         c_hat = None
-    return hyper, _posterior(m, X, y, w, hyper, prior, box, grid, levels)
+    return hyper, _posterior(m, X, y, w, hyper, prior, box, grid, levels, shared)
 
 
 def _basis(X: Array, y: Array, prior: Gaussian2, c: Array) -> tuple[Array, Array]:
@@ -303,19 +305,37 @@ def inflate(post: ApPosterior, spread: Array | None) -> ApPosterior:
     return replace(post, cov=post.cov + JACK_SCALE * spread, discrepancy=JACK_SCALE * spread)
 
 
-def residual_cov(m: ResidualModel, X: Array, w: Array, hyper: Hyper) -> Array:
+def residual_cov(m: ResidualModel, X: Array, w: Array, hyper: Hyper, r2: Array | None = None) -> Array:
     """``K``: the residual model's covariance of the readings at ``X`` (its kernel, the
-    discrepancy term where it is open, the noise ``s_n^2 / w``)."""
-    K = kernel(m.kind, X, X, hyper.signal_var, hyper.length)
+    discrepancy term where it is open, the noise ``s_n^2 / w``); ``r2``: ``X``'s pairwise
+    squared distances, if already computed."""
+    r2 = sqdist(X, X) if r2 is None else r2
+    K = kernel_from_sqdist(m.kind, r2, hyper.signal_var, hyper.length)
     if m.discrepancy_std_db > 0.0:
-        K += kernel(DISCREPANCY_KERNEL, X, X, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
+        K += kernel_from_sqdist(DISCREPANCY_KERNEL, r2, m.discrepancy_std_db**2, DISCREPANCY_LENGTH_M)
     K[np.diag_indices(len(X))] += hyper.noise_var / w
     return K
 
 
+@dataclass(frozen=True)
+class Shared:
+    """What every posterior of one refit computes from its samples ``X`` alone: the pairwise
+    squared distances of the residual kernels and the log-distance rows of the grids (two
+    residual models, two hyperparameter rounds: the same level-1 grid each time)."""
+
+    r2: Array
+    rows: DistanceRows
+
+    @staticmethod
+    def of(X: Array) -> Shared:
+        return Shared(sqdist(X, X), DistanceRows(X))
+
+
 def _posterior(m: ResidualModel, X: Array, y: Array, w: Array, hyper: Hyper, prior: Gaussian2,
-               box: PriorBox, grid: int, levels: int) -> ApPosterior:
-    return ap_posterior(X, y, DenseNoise(residual_cov(m, X, w, hyper)), box, prior, grid=grid, levels=levels)
+               box: PriorBox, grid: int, levels: int, shared: Shared | None = None) -> ApPosterior:
+    r2, rows = (shared.r2, shared.rows) if shared is not None else (None, None)
+    return ap_posterior(X, y, DenseNoise(residual_cov(m, X, w, hyper, r2)), box, prior, grid=grid, levels=levels,
+                        rows=rows)
 
 
 @dataclass(frozen=True)

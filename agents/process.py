@@ -26,6 +26,7 @@ from agents.core import AgentCore
 from agents.realtime import Budgets
 from swarm.certs import revoked_robots
 from swarm.faults import silent
+from swarm.heap import keep_large_blocks
 from swarm.history import HEAL_ATTEMPTS, HEAL_RETRY_S, History, estimate_history
 from swarm.inbox import Inbox, Raw
 from swarm.keys import KeySpace
@@ -231,6 +232,7 @@ def main(sc: Scenario, robot: str, ep: Endpoints, opts: AgentOptions) -> int:
     # one BLAS thread for the whole process (refit worker included), whoever started it: N agents
     # share the cores, and threaded BLAS in each oversubscribes them
     threadpool_limits(limits=1)
+    keep_large_blocks()  # the refits' arrays reused, not mapped afresh each time
     if opts.sched_batch:
         batch_scheduling()
     # the refit worker hands the GIL back often, so a cycle never waits a whole default 5 ms slice

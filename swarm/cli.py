@@ -9,6 +9,7 @@ from typing import NoReturn
 
 from agents.realtime import Budgets
 from swarm.errors import InputError, SwarmError
+from swarm.heap import keep_large_blocks
 from swarm.scenario import Scenario, load_scenario
 
 
@@ -234,6 +235,7 @@ def dispatch(args: argparse.Namespace) -> int:
     if cmd == "bench":
         from swarm.experiments.bench import main as bench_main
 
+        keep_large_blocks()  # its in-process parts refit
         return bench_main(args)
     if cmd == "export":
         from swarm.ros2.export import main as export_main
@@ -242,6 +244,7 @@ def dispatch(args: argparse.Namespace) -> int:
     if cmd == "replay":
         from swarm.experiments.replay import main as replay_main
 
+        keep_large_blocks()
         return replay_main(args)
     sc = _scenario(args)
     from swarm.proc import setup_logging

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from swarm.heap import keep_large_blocks
 from swarm.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,3 +16,7 @@ BLE_DATA = ROOT / "tests" / "data" / "ble-tracks"  # a copy of ../shared/data/bl
 @pytest.fixture
 def paper() -> Scenario:
     return load_scenario(SCENARIOS / "paper_3robots.yaml")
+
+
+# the suite refits as the agents do: with their heap thresholds (swarm.heap)
+keep_large_blocks()

@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
 from scipy.linalg import blas, cho_solve, lapack
-from scipy.special import logsumexp
 
 from swarm.errors import EstimationError
 from swarm.frames import frame_to_world, to_frame
@@ -55,6 +54,14 @@ LOG_WINDOW = 12.0
 REFINE_MIN_SHRINK = 0.8
 PRIOR_PATH_LOSS = 0.99  # prior probability of the log-distance model against "no path loss": radio does fade
 JITTER = 1e-9
+# Single precision for the candidates' quadratic forms (DenseNoise.quad_rows_single, 2.2x faster
+# here): the single-precision part of a form is within SINGLE_REL_ERR of the whole (measured at
+# M = 300: 1.5e-7, centred; a bound 13x above that), and a level is computed again in double
+# precision if that could move a log posterior that counts by more than SINGLE_MAX_NATS (a
+# candidate's weight by 1 %: far below what the grid's cells resolve).
+SINGLE_REL_ERR = 2e-6
+SINGLE_MAX_NATS = 1e-2
+ROWS_KEPT = 8  # log-distance grids one DistanceRows keeps: a refit's levels, all models and rounds
 COVER = 0.95  # the reported ellipse's level
 Q95 = 5.991  # chi-square(2) 95 % quantile
 MASS_MIN_CELLS = 50.0  # effective number of grid cells (1 / sum w^2) for a resolved 95 % quantile
@@ -152,6 +159,8 @@ class Noise(Protocol):
 
     def quad_rows(self, G: Array) -> Array: ...
 
+    def quad_rows_single(self, G: Array, v: Array, oko: float) -> Array: ...
+
 
 class DenseNoise:
     """Any SPD ``K`` through its Cholesky factor."""
@@ -165,6 +174,7 @@ class DenseNoise:
             raise EstimationError("noise covariance: expected positive definite, got a failed Cholesky") from None
         self.logdet = float(2.0 * np.log(np.diag(self.L)).sum())
         self._Linv: Array | None = None
+        self._Linv32: NDArray[np.float32] | None = None
 
     def solve(self, v: Array) -> Array:
         return cho_solve((self.L, True), v, check_finite=False)
@@ -180,6 +190,22 @@ class DenseNoise:
                 raise EstimationError(f"noise covariance: expected an invertible factor, got dtrtri info {info}")
         Z = blas.dtrmm(1.0, self._Linv, G.T, lower=1)
         return np.einsum("ij,ij->j", Z, Z)
+
+    def quad_rows_single(self, G: Array, v: Array, oko: float) -> Array:
+        """:meth:`quad_rows` with the triangular product in single precision (2.2x faster here).
+        Each row is split into its mean and the rest, ``g = m 1 + h``: ``g K^-1 g = m^2 1 K^-1 1
+        + 2 m h.K^-1 1 + h K^-1 h``, the first two in double (``v = K^-1 1``, ``oko = 1 K^-1 1``),
+        only the smaller ``h K^-1 h`` in single. The caller bounds the error (:func:`_single_ok`)
+        and falls back to :meth:`quad_rows` where it could matter."""
+        if self._Linv is None:
+            self.quad_rows(G[:1])  # forms L^-1
+        assert self._Linv is not None
+        if self._Linv32 is None:
+            self._Linv32 = self._Linv.astype(np.float32)
+        m = G.mean(1)
+        H = G - m[:, None]
+        Z = blas.strmm(1.0, self._Linv32, H.T.astype(np.float32), lower=1)
+        return m * m * oko + 2.0 * m * (H @ v) + np.einsum("ij,ij->j", Z, Z, dtype=np.float64)
 
 
 class CellNoise:
@@ -201,6 +227,9 @@ class CellNoise:
         S = np.asarray((self.Z.T @ G.T).T)
         return ((G * G).sum(1) - (S * S) @ self.d) / self.var_iid
 
+    def quad_rows_single(self, G: Array, v: Array, oko: float) -> Array:
+        return self.quad_rows(G)  # sparse: already cheap
+
 
 # ----------------------------------------------------------------------------- posterior
 
@@ -215,6 +244,26 @@ def log_distance(C: Array, X: Array) -> Array:
     np.log(d2, out=d2)
     d2 *= -5.0 / np.log(10.0)  # 10 log10 d = 5 log10 d^2
     return d2
+
+
+class DistanceRows:
+    """The log-distance rows (:func:`log_distance`) of one sample set ``X``, per candidate grid,
+    for the posteriors that share the samples: every residual model and hyperparameter round of a
+    refit evaluates the same level-1 grid, and its rows cost half as much as its quadratic forms."""
+
+    def __init__(self, X: Array) -> None:
+        self.X = np.asarray(X, float).reshape(-1, 2)
+        self._rows: dict[bytes, Array] = {}
+
+    def of(self, C: Array) -> Array:
+        """The rows of grid ``C``: computed once (read them only)."""
+        key = C.tobytes()  # exact: a grid is the same only to the bit
+        hit = self._rows.get(key)
+        if hit is None:
+            hit = log_distance(C, self.X)
+            if len(self._rows) < ROWS_KEPT:
+                self._rows[key] = hit
+        return hit
 
 
 @dataclass(frozen=True)
@@ -247,9 +296,20 @@ class _Candidates:
     gkg: Array
 
 
-def _candidates(C: Array, X: Array, noise: Noise, st: _Stats) -> _Candidates:
-    G = log_distance(C, X)
-    return _Candidates(C, G @ st.u, G @ st.v, noise.quad_rows(G))
+def _candidates(C: Array, G: Array, noise: Noise, st: _Stats, single: bool) -> _Candidates:
+    return _Candidates(C, G @ st.u, G @ st.v, noise.quad_rows_single(G, st.v, st.oko) if single else noise.quad_rows(G))
+
+
+def _single_ok(cand: _Candidates, logw: Array, b_mean: Array, b_cov: Array) -> bool:
+    """Whether single-precision forms move no log posterior that counts (within LOG_WINDOW + 1
+    nats of the best: the rest weigh below e^-13 of it) by more than SINGLE_MAX_NATS:
+    ``d logp / d gkg = -(m_eta^2 + (A^-1)_22) / 2`` (``gkg`` enters through ``a22``)."""
+    if not np.isfinite(logw).any():
+        return False
+    near = logw >= logw.max() - LOG_WINDOW - 1.0
+    slope = 0.5 * (b_mean[near, 1] ** 2 + b_cov[near, 1, 1])
+    bound = slope * np.abs(cand.gkg[near]) * SINGLE_REL_ERR
+    return bool(np.all(np.isfinite(bound)) and bound.max() <= SINGLE_MAX_NATS)
 
 
 def _weights_given_c(cand: _Candidates, st: _Stats, prior: Gaussian2) -> tuple[Array, Array, Array]:
@@ -364,18 +424,26 @@ def _mix_beta(w: Array, mean: Array, cov: Array) -> Gaussian2:
 
 def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussian2 = BASE_PRIOR,
                  *, grid: int = 30, levels: int = 4, model_choice: bool = True,
-                 min_shrink: float = REFINE_MIN_SHRINK) -> ApPosterior:
+                 min_shrink: float = REFINE_MIN_SHRINK, rows: DistanceRows | None = None,
+                 single: bool = True) -> ApPosterior:
     """Posterior of the AP position ``c`` from samples ``(X, y)`` with covariance ``noise``,
     on at most ``levels`` grids (fewer where the next window would keep ``min_shrink`` of this one).
 
     ``prior`` is the Gaussian prior of ``(d0, eta)`` (the fused channel prior); the returned
     ``own_beta`` is computed under :data:`BASE_PRIOR` on the same grids, so it carries only this
     robot's samples. ``model_choice=False`` trusts the log-distance model unconditionally.
+    ``rows``: the samples' log-distance rows, shared with other posteriors of the same ``X``.
+    ``single``: the candidates' quadratic forms in single precision where that is safe
+    (:func:`_single_ok`), else in double.
     """
     X = np.asarray(X, float).reshape(-1, 2)
     y = np.asarray(y, float).reshape(-1)
     if len(y) < 2 or len(X) != len(y):
         raise EstimationError(f"ap_posterior: expected >= 2 samples with positions, got {len(y)} / {len(X)}")
+    if rows is None:
+        rows = DistanceRows(X)
+    elif rows.X.shape != X.shape:
+        raise EstimationError(f"ap_posterior: expected rows of the {X.shape} samples, got {rows.X.shape}")
     st = _stats(noise, y)
     center, half = box.bounds()
     trace: list[Level] = []
@@ -384,15 +452,25 @@ def ap_posterior(X: Array, y: Array, noise: Noise, box: PriorBox, prior: Gaussia
     for k in range(levels):
         xs, ys, C = _grid(center, half, grid)
         cell = np.array([xs[1] - xs[0], ys[1] - ys[0]])
-        cand = _candidates(C, X, noise, st)
+        G = rows.of(C)
+        cand = _candidates(C, G, noise, st, single)
         logp, b_mean, b_cov = _weights_given_c(cand, st, prior)
-        logw = logp + box.log_density(C)
+        log_prior = box.log_density(C)
+        logw = logp + log_prior
+        if single and not _single_ok(cand, logw, b_mean, b_cov):
+            cand = _candidates(C, G, noise, st, False)
+            logp, b_mean, b_cov = _weights_given_c(cand, st, prior)
+            logw = logp + log_prior
         log_area = float(np.log(cell[0] * cell[1]))
-        # in log space: an evidence of 300 samples is far below the smallest double
-        log_z = float(np.logaddexp(log_outside, logsumexp(logw) + log_area)) \
-            if np.isfinite(logw).any() else -np.inf
-        w = np.exp(logw - logw.max()) if np.isfinite(logw).any() else np.full(len(C), 1.0 / len(C))
-        w /= w.sum()
+        if np.isfinite(logw).any():
+            top = float(logw.max())
+            w = np.exp(logw - top)
+            total = float(w.sum())
+            w /= total
+            # in log space: an evidence of 300 samples is far below the smallest double
+            log_z = float(np.logaddexp(log_outside, top + np.log(total) + log_area))
+        else:
+            w, log_z = np.full(len(C), 1.0 / len(C)), -np.inf
         trace.append(Level(xs, ys, w.reshape(len(ys), len(xs))))
         if k == levels - 1:
             break

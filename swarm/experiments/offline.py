@@ -18,6 +18,7 @@ from threadpoolctl import threadpool_limits
 from agents.core import AgentCore
 from sim_world.wire import CommandBook
 from sim_world.world import World
+from swarm.heap import keep_large_blocks
 from swarm.messages import Cmd, Estimate, Gossip, MapSummary, Sense, Truth, decode, encode
 from swarm.runfiles import CsvSet
 from swarm.scenario import Scenario
@@ -144,6 +145,7 @@ def main() -> int:
     from swarm.scenario import load_scenario
 
     scenario, out, *sets = sys.argv[1:]
+    keep_large_blocks()
     run_folder(load_scenario(scenario, sets), Path(out))
     return 0
 

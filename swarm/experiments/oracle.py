@@ -27,6 +27,7 @@ from agents.estimation.relative import FrameView, inside95, locate_neighbor
 from sim_world.radio import CELL
 from swarm.evaluation import rmse
 from swarm.frames import to_frame
+from swarm.heap import keep_large_blocks
 from swarm.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -159,6 +160,7 @@ def main() -> int:
 
     from swarm.scenario import load_scenario
 
+    keep_large_blocks()
     run = Path(sys.argv[1])
     every = int(sys.argv[2]) if len(sys.argv) > 2 else 1
     with threadpool_limits(1):

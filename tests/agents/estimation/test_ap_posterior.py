@@ -9,8 +9,10 @@ from scipy.stats import multivariate_normal
 
 from agents.estimation.ap_posterior import (
     BASE_PRIOR,
+    SINGLE_REL_ERR,
     CellNoise,
     DenseNoise,
+    DistanceRows,
     Gaussian2,
     PriorBox,
     _candidates,
@@ -25,6 +27,7 @@ from agents.estimation.channel import fused_prior
 from agents.estimation.gp import log_marginal_likelihood
 from agents.estimation.kernels import kernel, sqdist
 from agents.estimation.relative import CHI2_95_2D
+from swarm.errors import EstimationError
 
 D0, ETA = -20.0, 3.0
 
@@ -47,7 +50,7 @@ def test_marginal_likelihood_matches_direct_gaussian() -> None:
     prior = Gaussian2(np.array([-25.0, 2.8]), np.array([[40.0, 1.0], [1.0, 0.2]]))
     C = np.array([[1.0, 0.5], [-0.7, 1.2], [0.1, -0.9]])
     st = _stats(noise, y)
-    logp, b_mean, b_cov = _weights_given_c(_candidates(C, X, noise, st), st, prior)
+    logp, b_mean, b_cov = _weights_given_c(_candidates(C, log_distance(C, X), noise, st, False), st, prior)
     for k, c in enumerate(C):
         H = np.column_stack([np.ones(len(y)), log_distance(c[None], X)[0]])
         direct = multivariate_normal(H @ prior.mean, K + 1e-9 * np.eye(len(y)) + H @ prior.cov @ H.T).logpdf(y)
@@ -74,7 +77,7 @@ def test_posterior_matches_brute_force_integration() -> None:
     gx, gy = np.meshgrid(xs, ys)
     C = np.column_stack([gx.ravel(), gy.ravel()])
     st = _stats(noise, y)
-    logp, _, _ = _weights_given_c(_candidates(C, X, noise, st), st, BASE_PRIOR)
+    logp, _, _ = _weights_given_c(_candidates(C, log_distance(C, X), noise, st, False), st, BASE_PRIOR)
     w = np.exp(logp - logp.max())
     w /= w.sum()
     mean = w @ C
@@ -300,3 +303,54 @@ def test_mixture_has_the_moments_of_the_mixed_gaussians() -> None:
     assert m.discrepancy is not None
     np.testing.assert_allclose(m.discrepancy, 0.21 * np.outer(d, d))
     assert m.mode is b.mode and m.beta == b.beta
+
+
+def test_single_precision_forms_give_the_double_precision_posterior() -> None:
+    """The candidates' forms in single precision (centred rows) move the posterior by far less
+    than its std, and equal the double-precision forms to SINGLE_REL_ERR of their size."""
+    rng = np.random.default_rng(4)
+    X = _path(300, rng, span=2.0)
+    y = _rssi(X, np.array([1.5, -0.8]), 3.0, rng)
+    K = kernel("rbf", X, X, 9.0, 0.3) + kernel("matern12", X, X, 4.0, 1.5) + 4.0 * np.eye(300)
+    box = PriorBox(np.zeros(2), np.array([3.2, 2.0]))
+    G = log_distance(rng.uniform(-3.0, 3.0, (900, 2)), X)
+    noise = DenseNoise(K)
+    st = _stats(noise, y)
+    exact = noise.quad_rows(G)
+    np.testing.assert_allclose(noise.quad_rows_single(G, st.v, st.oko), exact, rtol=SINGLE_REL_ERR)
+    single = ap_posterior(X, y, DenseNoise(K), box)
+    double = ap_posterior(X, y, DenseNoise(K), box, single=False)
+    sd = np.sqrt(np.linalg.eigvalsh(double.cov)[0])
+    assert 0.0 < np.linalg.norm(single.mean - double.mean) <= 1e-4 * sd  # single precision was used
+    np.testing.assert_allclose(single.cov, double.cov, rtol=1e-4)
+
+
+def test_single_precision_falls_back_where_its_error_could_count() -> None:
+    """Near-noiseless readings make every form huge: the bound fails and the level is computed
+    in double precision, to the bit."""
+    rng = np.random.default_rng(5)
+    X = _path(60, rng)
+    y = _rssi(X, np.array([0.3, 0.2]), 0.01, rng)
+    box = PriorBox(np.zeros(2), np.array([1.0, 1.0]))
+    single = ap_posterior(X, y, DenseNoise(1e-4 * np.eye(60)), box)
+    double = ap_posterior(X, y, DenseNoise(1e-4 * np.eye(60)), box, single=False)
+    np.testing.assert_array_equal(single.mean, double.mean)
+    np.testing.assert_array_equal(single.cov, double.cov)
+
+
+def test_distance_rows_are_computed_once_per_grid() -> None:
+    rng = np.random.default_rng(6)
+    X = _path(20, rng)
+    rows = DistanceRows(X)
+    C = rng.uniform(-1.0, 1.0, (9, 2))
+    first = rows.of(C)
+    np.testing.assert_array_equal(first, log_distance(C, X))
+    assert rows.of(C.copy()) is first  # the same grid by value
+    assert rows.of(C + 1e-9) is not first
+    y = _rssi(X, np.array([0.3, 0.2]), 1.0, rng)
+    box = PriorBox(np.zeros(2), np.array([1.0, 1.0]))
+    shared = ap_posterior(X, y, DenseNoise(np.eye(20)), box, rows=rows)
+    alone = ap_posterior(X, y, DenseNoise(np.eye(20)), box)
+    np.testing.assert_array_equal(shared.mean, alone.mean)
+    with pytest.raises(EstimationError, match="expected rows of the"):
+        ap_posterior(X[:10], y[:10], DenseNoise(np.eye(10)), box, rows=rows)
