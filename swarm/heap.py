@@ -5,8 +5,9 @@ the dozen. glibc maps each from the kernel and unmaps it when freed (its thresho
 up to the largest block freed so far, and the heap's top is trimmed back), so every refit pays
 page faults for memory it just gave back: a fifth of a posterior update's time here (RESULTS 0,
 session 30). Keeping blocks up to MMAP_THRESHOLD_B in the heap, and the heap untrimmed up to
-TRIM_THRESHOLD_B, lets the next refit reuse them. The resident size grows by about one refit's
-working set (a few tens of MB at 300 samples).
+TRIM_THRESHOLD_B, lets the next refit reuse them. The cost is resident memory: an agent's peak
+grew from 160 to 190-225 MB at 3 robots (30 Hz, its refits the largest) and from 86-96 to 117 MB
+at 50 (RESULTS 0, session 30; a trim threshold of 8 MB kept the same peak and lost the speed).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import logging
 M_TRIM_THRESHOLD = -1  # glibc <malloc.h>
 M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_B = 32 * 1024 * 1024  # glibc's upper limit on 64-bit systems
-TRIM_THRESHOLD_B = 128 * 1024 * 1024
+TRIM_THRESHOLD_B = 32 * 1024 * 1024
 
 
 def keep_large_blocks() -> bool:

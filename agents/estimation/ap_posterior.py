@@ -61,7 +61,7 @@ JITTER = 1e-9
 # candidate's weight by 1 %: far below what the grid's cells resolve).
 SINGLE_REL_ERR = 2e-6
 SINGLE_MAX_NATS = 1e-2
-ROWS_KEPT = 8  # log-distance grids one DistanceRows keeps: a refit's levels, all models and rounds
+ROWS_KEPT = 2  # log-distance grids one DistanceRows keeps: level 1 (every model and round shares it) and one more
 COVER = 0.95  # the reported ellipse's level
 Q95 = 5.991  # chi-square(2) 95 % quantile
 MASS_MIN_CELLS = 50.0  # effective number of grid cells (1 / sum w^2) for a resolved 95 % quantile
