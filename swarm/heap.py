@@ -6,8 +6,9 @@ up to the largest block freed so far, and the heap's top is trimmed back), so ev
 page faults for memory it just gave back: a fifth of a posterior update's time here (RESULTS 0,
 session 30). Keeping blocks up to MMAP_THRESHOLD_B in the heap, and the heap untrimmed up to
 TRIM_THRESHOLD_B, lets the next refit reuse them. The cost is resident memory: an agent's peak
-grew from 160 to 190-225 MB at 3 robots (30 Hz, its refits the largest) and from 86-96 to 117 MB
-at 50 (RESULTS 0, session 30; a trim threshold of 8 MB kept the same peak and lost the speed).
+grew from 160 to 166-193 MB at 3 robots (30 Hz, its refits the largest), from 93-97 to 99-104 MB
+at 10 and from 86-96 to 101-117 MB at 50 (RESULTS 0, session 30; a trim threshold of 8 MB lost
+the speed).
 """
 
 from __future__ import annotations
