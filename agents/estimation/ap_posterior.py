@@ -184,12 +184,16 @@ class DenseNoise:
         triangular product for all candidates with ``L^-1`` (formed once per ``K``, M^3 / 3
         flops, and reused by every level: a triangular product runs at matrix-product speed, a
         solve with many right-hand sides 1.1-1.8x slower here)."""
+        Z = blas.dtrmm(1.0, self._linv(), G.T, lower=1)
+        return np.einsum("ij,ij->j", Z, Z)
+
+    def _linv(self) -> Array:
+        """``L^-1``, formed on first use."""
         if self._Linv is None:
             self._Linv, info = lapack.dtrtri(self.L, lower=1)
             if info != 0:
                 raise EstimationError(f"noise covariance: expected an invertible factor, got dtrtri info {info}")
-        Z = blas.dtrmm(1.0, self._Linv, G.T, lower=1)
-        return np.einsum("ij,ij->j", Z, Z)
+        return self._Linv
 
     def quad_rows_single(self, G: Array, v: Array, oko: float) -> Array:
         """:meth:`quad_rows` with the triangular product in single precision (2.2x faster here).
@@ -197,11 +201,8 @@ class DenseNoise:
         + 2 m h.K^-1 1 + h K^-1 h``, the first two in double (``v = K^-1 1``, ``oko = 1 K^-1 1``),
         only the smaller ``h K^-1 h`` in single. The caller bounds the error (:func:`_single_ok`)
         and falls back to :meth:`quad_rows` where it could matter."""
-        if self._Linv is None:
-            self.quad_rows(G[:1])  # forms L^-1
-        assert self._Linv is not None
         if self._Linv32 is None:
-            self._Linv32 = self._Linv.astype(np.float32)
+            self._Linv32 = self._linv().astype(np.float32)
         m = G.mean(1)
         H = G - m[:, None]
         Z = blas.strmm(1.0, self._Linv32, H.T.astype(np.float32), lower=1)
