@@ -10,6 +10,7 @@ from typing import NoReturn
 from agents.realtime import Budgets
 from swarm.errors import InputError, SwarmError
 from swarm.heap import keep_large_blocks
+from swarm.lifeline import die_with_parent
 from swarm.scenario import Scenario, load_scenario
 
 
@@ -293,6 +294,7 @@ def dispatch(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    die_with_parent()  # started by a swarm process (a bench, the launcher): end with it
     args = build_parser().parse_args(argv)
     try:
         return dispatch(args)

@@ -227,4 +227,7 @@ def serve(requests: IO[bytes], replies: IO[bytes]) -> int:
 
 
 if __name__ == "__main__":
+    from swarm.lifeline import die_with_parent
+
+    die_with_parent()  # the launcher's child: it ends with the launcher (its agents do too)
     sys.exit(serve(sys.stdin.buffer, sys.stdout.buffer))

@@ -34,6 +34,7 @@ from swarm.forkserver import ForkServer, ProcHandle, become_subreaper
 from swarm.forkserver import enabled as forkserver_enabled
 from swarm.frames import to_frame
 from swarm.keys import KeySpace
+from swarm.lifeline import parented_env
 from swarm.messages import Estimate, M, Truth, decode
 from swarm.proc import Liveliness, process_usage, write_stats
 from swarm.scenario import Restart, Scenario
@@ -55,7 +56,7 @@ WORLD_STOPPED = 130  # the world's code when a signal stopped it early (it sent 
 def child_env() -> dict[str, str]:
     """The environment of a child: one BLAS thread each, since N agents already share the cores
     (threaded BLAS in every agent oversubscribes a small machine and stretches the cycle tail)."""
-    env = dict(os.environ)
+    env = parented_env()  # and it ends with the launcher, however the launcher ends
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")
     return env

@@ -28,6 +28,7 @@ import numpy as np
 
 from swarm.errors import InputError, ProcessFailure
 from swarm.experiments.replay import ReplayResult, ap_errors, radius95, rel_errors
+from swarm.lifeline import parented_env
 from swarm.recordings import read_aps, read_starts
 from swarm.scenario import DEFAULT_RESOLUTIONS
 
@@ -84,7 +85,7 @@ def _replay(ds: Dataset, sets: list[str], out: Path) -> dict[str, Any]:
     if out.exists() and wall.exists():  # a finished replay is reused when a bench is restarted
         return json.loads(out.read_text()) | {"wall_s": float(wall.read_text())}
     t0 = time.monotonic()
-    res = subprocess.run(args, capture_output=True, text=True, check=False)
+    res = subprocess.run(args, capture_output=True, text=True, check=False, env=parented_env())
     if res.returncode != 0:
         raise ProcessFailure("swarm replay", f"exit {res.returncode}", res.stderr[-2000:])
     out.write_text(res.stdout)

@@ -27,6 +27,7 @@ import numpy as np
 
 from agents.estimation.ap_posterior import ETA_PRIOR
 from swarm.errors import ProcessFailure
+from swarm.lifeline import parented_env
 from swarm.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,7 +54,7 @@ def run_trial(scenario: Path, out: Path, sets: list[str]) -> dict[str, Any]:
     args = [sys.executable, "-m", "swarm.cli", "run", str(scenario), "--out", str(out), "--quiet"]
     for s in sets:
         args += ["--set", s]
-    res = subprocess.run(args, capture_output=True, text=True, check=False)
+    res = subprocess.run(args, capture_output=True, text=True, check=False, env=parented_env())
     if res.returncode != 0:
         raise ProcessFailure(f"swarm run {scenario.name} {' '.join(sets)}", f"exit {res.returncode}",
                              (res.stderr or res.stdout)[-2000:])
@@ -78,7 +79,7 @@ ORACLE_EVALS = 300  # oracle posteriors per robot and AP (every tick up to 300 t
 
 
 def _child(args: list[str]) -> None:
-    res = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, check=False)
+    res = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, check=False, env=parented_env())
     if res.returncode != 0:
         raise ProcessFailure(" ".join(args[:3]), f"exit {res.returncode}", (res.stderr or res.stdout)[-2000:])
 

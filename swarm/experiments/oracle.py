@@ -172,4 +172,7 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    from swarm.lifeline import die_with_parent
+
+    die_with_parent()
     raise SystemExit(main())
