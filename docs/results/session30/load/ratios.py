@@ -10,6 +10,7 @@ cases = {"paper_3robots": "3 @ 30 Hz", "scale_6x5_10robots-network.mode_peer": "
 print("| case | seed 1 | 2 | 3 | 4 | 5 | seeds <= 1.1x | mean |")
 print("|---|---|---|---|---|---|---|---|")
 for key, label in cases.items():
+    if not os.path.exists(f"{root}/runs/{key}-s1"): continue
     r = []
     for s in range(1, 6):
         rt = json.load(open(f"{root}/runs/{key}-s{s}/summary.json"))["rel_rmse_m"]
