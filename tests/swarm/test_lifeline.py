@@ -92,7 +92,7 @@ def test_a_killed_parent_takes_a_whole_run_with_it(tmp_path: Path) -> None:
     tree = [launcher, *launcher.children(recursive=True)]
     parent.send_signal(signal.SIGKILL)
     parent.wait()
-    gone, alive = psutil.wait_procs(tree, timeout=EXIT_TIMEOUT_S * 2)
+    _gone, alive = psutil.wait_procs(tree, timeout=EXIT_TIMEOUT_S * 2)
     for p in alive:  # leave nothing behind whatever the assertion says
         p.kill()
     assert not alive, f"expected every process of the run gone, found {[_cmdline(p) for p in alive]}"
