@@ -1,5 +1,5 @@
 import sys, json, statistics as st, re, glob
-lock = {s: json.load(open(f'/work/main/docs/results/session30/load2/lockstep/{sys.argv[1]}-s{s}/summary.json'))['rel_rmse_m'] for s in range(1, 6)}
+lock = {s: json.load(open(f'docs/results/session30/load2/lockstep/{sys.argv[1]}-s{s}/summary.json'))['rel_rmse_m'] for s in range(1, 6)}
 for f in sys.argv[2:]:
     rows = {}
     for line in open(f):
