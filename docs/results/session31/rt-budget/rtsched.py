@@ -38,6 +38,25 @@ def close(self):
     _close(self)
 E.RobotEstimator.close = close
 import os
+if os.environ.get("LAG_SLOW"):
+    # model the worker's wall time: a job is done LAG_SLOW x its CPU later (in samples at dt)
+    slow = float(os.environ["LAG_SLOW"])
+    class _Lagged:
+        def __init__(self, est, value, ready_at):
+            self.est, self.value, self.ready_at = est, value, ready_at
+        def done(self):
+            return self.est.samples >= self.ready_at
+        def result(self):
+            return self.value
+    _run_async = E.RobotEstimator.run_async
+    def run_async(self, fn, *args):
+        fut = _run_async(self, fn, *args)
+        if fn is not E._timed:
+            return fut
+        value = fut.result()
+        lag = max(1, int(round(value[1] * slow / (1000.0 * sc.dt))))
+        return _Lagged(self, value, self.samples + lag)
+    E.RobotEstimator.run_async = run_async
 r = run_folder(sc, out)
 s = json.load(open(out / "summary.json"))
 print(out.name, round(s['rel_rmse_m'], 3), round(s['rel_rmse_final_m'], 3), round(s['rel_coverage95'], 3), round(s['ap_coverage95'], 3))
