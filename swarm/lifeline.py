@@ -8,7 +8,8 @@ then wrote again. A parent that starts a child with :func:`parented_env` names i
 :data:`PARENT_ENV`; the child calls :func:`die_with_parent` first, which asks Linux for SIGTERM
 when its parent goes (``prctl(PR_SET_PDEATHSIG)``) and so flushes and exits as on any SIGTERM.
 
-Nothing heavy here: the agents' fork server imports this before it forks (no zenoh, no numpy).
+Nothing heavy here: every swarm command and the agents' fork server import this first (no zenoh,
+no numpy; psutil only where a forked agent waits to be re-parented).
 """
 
 from __future__ import annotations
@@ -58,7 +59,9 @@ def die_with_parent(wait_s: float = REPARENT_WAIT_S) -> bool:
     parent = int(want)
     deadline = time.monotonic() + wait_s
     while os.getppid() != parent:
-        if os.getppid() == 1 or time.monotonic() > deadline or not _alive(parent):
+        import psutil  # here: only a forked agent waits, and most processes never get this far
+
+        if os.getppid() == 1 or time.monotonic() > deadline or not psutil.pid_exists(parent):
             sys.stderr.write(f"error: expected parent process {parent}, found it gone (parent now "
                              f"{os.getppid()}): exiting\n")
             sys.stderr.flush()
@@ -68,14 +71,4 @@ def die_with_parent(wait_s: float = REPARENT_WAIT_S) -> bool:
         return False
     if os.getppid() != parent:  # it ended between the check and the request
         os._exit(ORPHAN_EXIT)
-    return True
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
     return True

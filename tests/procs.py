@@ -6,7 +6,10 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+
+import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,3 +39,21 @@ def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
         if p.poll() is None:
             p.terminate()
             p.wait(timeout=20)
+
+
+def wait_until(cond: Callable[[], object], what: str, timeout: float = 60.0,
+               seen: Callable[[], object] | None = None) -> None:
+    """Until ``cond()`` holds, polling; fails naming ``what`` (and ``seen()``) after ``timeout``."""
+    t0 = time.monotonic()
+    while not cond():
+        assert time.monotonic() - t0 < timeout, f"expected {what} within {timeout} s" + (
+            f" (have {seen()})" if seen else "")
+        time.sleep(0.05)
+
+
+def cmdline(p: psutil.Process) -> list[str]:
+    """A process's command line; empty for one gone or not reaped yet (a zombie)."""
+    try:
+        return p.cmdline()
+    except psutil.Error:
+        return []

@@ -7,14 +7,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import psutil
 import pytest
 
 from swarm.lifeline import ORPHAN_EXIT, PARENT_ENV, parented_env
-from tests.procs import ROOT
+from tests.procs import ROOT, cmdline, wait_until
 from tests.swarm.conftest import PAPER
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
@@ -34,19 +33,10 @@ def _parent(argv: list[str]) -> tuple[subprocess.Popen[str], int]:
     return parent, int(parent.stdout.readline())
 
 
-def _wait_until(cond: object, timeout: float, what: str) -> None:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if cond():  # type: ignore[operator]
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"expected {what} within {timeout} s")
-
-
 def test_child_gets_sigterm_when_its_parent_is_killed() -> None:
     parent, pid = _parent([sys.executable, "-c", CHILD])
     child = psutil.Process(pid)
-    _wait_until(lambda: child.ppid() == parent.pid, 30, "the child started")
+    wait_until(lambda: child.ppid() == parent.pid, "the child started", 30)
     parent.kill()
     parent.wait()
     child.wait(timeout=EXIT_TIMEOUT_S)  # raises TimeoutExpired if it lives on
@@ -86,21 +76,15 @@ def test_a_killed_parent_takes_a_whole_run_with_it(tmp_path: Path) -> None:
 
     def agents_up() -> bool:
         kids = launcher.children(recursive=True)
-        return sum(1 for k in kids if "--robot" in _cmdline(k)) == 3 and (out / "truth.csv").exists()
+        return sum(1 for k in kids if "--robot" in cmdline(k)) == 3 and (out / "truth.csv").exists()
 
-    _wait_until(agents_up, 180, "the run's three agents and its truth.csv")
+    wait_until(agents_up, "the run's three agents and its truth.csv", 180)
     tree = [launcher, *launcher.children(recursive=True)]
     parent.send_signal(signal.SIGKILL)
     parent.wait()
     _gone, alive = psutil.wait_procs(tree, timeout=EXIT_TIMEOUT_S * 2)
     for p in alive:  # leave nothing behind whatever the assertion says
         p.kill()
-    assert not alive, f"expected every process of the run gone, found {[_cmdline(p) for p in alive]}"
+    assert not alive, f"expected every process of the run gone, found {[cmdline(p) for p in alive]}"
     assert (out / "truth.csv").read_text().startswith("tick,")
 
-
-def _cmdline(p: psutil.Process) -> list[str]:
-    try:
-        return p.cmdline()
-    except psutil.Error:
-        return []

@@ -20,6 +20,7 @@ import pytest
 from swarm.history import sense_history
 from swarm.keys import KeySpace
 from swarm.scenario import load_scenario
+from tests.procs import cmdline
 from tests.swarm.conftest import PAPER
 
 TICKS = 600
@@ -27,20 +28,11 @@ KILL_AFTER_LINES = 200  # checkpoint lines (about 200 ticks) before a process is
 EVERY_TICK = {r: set(range(TICKS)) for r in ("r0", "r1", "r2")}
 
 
-def _cmdline(c: object) -> list[str]:
-    import psutil
-
-    try:
-        return c.cmdline()  # type: ignore[attr-defined]
-    except psutil.Error:  # a killed child not reaped yet (a zombie), or gone
-        return []
-
-
 def _agent(proc: subprocess.Popen[str], robot: str) -> int:
     import psutil
 
     return next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
-                if "--robot" in (cl := _cmdline(c)) and robot in cl)
+                if "--robot" in (cl := cmdline(c)) and robot in cl)
 
 
 @contextlib.contextmanager
@@ -122,7 +114,7 @@ def _kill(proc: subprocess.Popen[str], role: str) -> None:
     import psutil
 
     pid = next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
-               if _cmdline(c)[3:4] == [role])  # python -m swarm.cli <role> ...
+               if cmdline(c)[3:4] == [role])  # python -m swarm.cli <role> ...
     os.kill(pid, signal.SIGKILL)
 
 

@@ -6,7 +6,6 @@ local folder (the SDK would fetch them from git otherwise, and this machine has 
 from __future__ import annotations
 
 import threading
-import time
 import types
 from collections import defaultdict
 from pathlib import Path
@@ -19,7 +18,7 @@ from swarm.experiments.offline import simulate
 from swarm.ros2 import wire
 from swarm.scenario import load_scenario
 from swarm.transport import Endpoints, make_config
-from tests.procs import start, stop_all
+from tests.procs import start, stop_all, wait_until
 from tests.swarm.ros2.conftest import NS2, PAPER, SETS, TICKS, client, read_rows, wait_alive
 
 sdk = pytest.importorskip("zenoh_ros2_sdk")
@@ -63,17 +62,9 @@ class Heard:
         return cb
 
 
-def _wait(cond: Any, what: str, timeout: float = 60.0, seen: Any = None) -> None:
-    t0 = time.monotonic()
-    while not cond():
-        assert time.monotonic() - t0 < timeout, f"expected {what} within {timeout} s" + (
-            f" (have {seen()})" if seen else "")
-        time.sleep(0.05)
-
-
 def _until_matched(session: zenoh.Session, key: str) -> None:
     pub = session.declare_publisher(key)
-    _wait(lambda: pub.matching_status.matching, f"a subscriber of {key}")
+    wait_until(lambda: pub.matching_status.matching, f"a subscriber of {key}")
     pub.undeclare()
 
 
@@ -123,7 +114,7 @@ def test_the_sdk_feeds_the_agents_and_hears_their_estimates(router: str, tmp_pat
             pub(r, f"/{r}/odom", wire.ODOMETRY)
         for p in pubs.values():  # each SDK publisher's zenoh publisher sees its agent's subscription
             assert p.pub.congestion_control == zenoh.CongestionControl.BLOCK  # reliable: nothing dropped
-            _wait(lambda p=p: p.pub.matching_status.matching, "an agent subscribed to every SDK topic")
+            wait_until(lambda p=p: p.pub.matching_status.matching, "an agent subscribed to every SDK topic")
         for tick in sorted(by_tick):
             for r, rows in sorted(by_tick[tick].items()):
                 for row in rows:
@@ -148,8 +139,8 @@ def test_the_sdk_feeds_the_agents_and_hears_their_estimates(router: str, tmp_pat
         for r, p in zip(robots, procs, strict=True):
             assert p.wait(timeout=400) == 0, (tmp_path / f"agent-{r}.log").read_text()[-2000:]
         n_ap = sum(row["robot"] == "r0" for row in read_rows(ref / "ap_estimates.csv"))
-        _wait(lambda: len(heard.msgs[topics[0]]) >= n_ap, f"all {n_ap} AP estimates at the SDK's subscriber",
-              seen=lambda: len(heard.msgs[topics[0]]))
+        wait_until(lambda: len(heard.msgs[topics[0]]) >= n_ap, f"all {n_ap} AP estimates at the SDK's subscriber",
+                   seen=lambda: len(heard.msgs[topics[0]]))
     finally:
         stop_all(procs)
         for p in pubs.values():
