@@ -7,7 +7,9 @@ start-up excluded, and the main thread's parts), peak RSS per agent, start-up (l
 agent alive), messages per second; and, from ``psutil``, how busy the machine's cores were.
 At 10 and 25 robots both topologies run, which is what the topology threshold rests on. Each row also
 gives the relative RMSE of the same scenario and seed run in lockstep (in-process), so the cost of
-real time in accuracy shows beside its latency.
+real time in accuracy shows beside its latency, and beside it the range of lockstep runs whose
+paths differ by about a millimetre (:data:`PATH_PERTURBATIONS`): real time's command timing moves
+the paths by 1-13 mm, and on some seeds lockstep's own answer moves more than 10 % with that.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import psutil
 
 from swarm.experiments import bench_report as rep
 from swarm.experiments.bench_runs import SCENARIOS, run_trial
-from swarm.scenario import load_scenario
+from swarm.scenario import Scenario, load_scenario
 
 # (label, scenario file, overrides): 30 Hz up to 10 robots, 10 Hz for the big swarms (the issue's)
 CASES: list[tuple[str, str, list[str]]] = [
@@ -33,6 +35,14 @@ CASES: list[tuple[str, str, list[str]]] = [
     ("25 @ 10 Hz, peer mesh", "scale_10x10_50robots", ["robots.count=25", "network.mode=peer"]),
     ("50 @ 10 Hz", "scale_10x10_50robots", []),
 ]
+
+
+# Lockstep runs beside the plain one: ``robots.max_speed`` scaled by these factors, every random
+# draw unchanged. Over a 300-tick path that moves each robot by about a millimetre, less than real
+# time's command timing does (1-13 mm, RESULTS 0, session 31), so the range says how far lockstep's
+# own answer moves with paths that close (paper seed 2: 1.39-1.70 m about a plain 1.40 m).
+PATH_PERTURBATIONS = (0.999, 0.9995, 1.0005, 1.001)
+RT_TARGET = 1.1  # issue #22: real time within 1.1x lockstep's relative RMSE
 
 
 def _busy(before: Any, after: Any) -> float:
@@ -46,7 +56,7 @@ def _agents(run: Path) -> list[dict[str, Any]]:
     return [json.loads(f.read_text()) for f in sorted((run / "logs").glob("agent-*.stats.json"))]
 
 
-def record(run: Path, summary: dict[str, Any], busy: float) -> dict[str, float]:
+def record(run: Path, summary: dict[str, Any], busy: float) -> dict[str, Any]:
     """One trial's row, from its run folder."""
     agents = _agents(run)
     ticks, n = summary["ticks"], summary["robots"]
@@ -75,7 +85,7 @@ def record(run: Path, summary: dict[str, Any], busy: float) -> dict[str, float]:
     }
 
 
-def _lockstep_rmse(sc: Any, out: Path) -> float:
+def _lockstep_rmse(sc: Scenario, out: Path) -> float:
     """The relative RMSE of the same scenario and seed in lockstep (in-process; reused if done)."""
     done = out / "summary.json"
     if not done.exists():
@@ -85,9 +95,31 @@ def _lockstep_rmse(sc: Any, out: Path) -> float:
     return float(json.loads(done.read_text())["rel_rmse_m"])
 
 
-def run(out: Path, seeds: list[int], scenarios: list[str] | None = None) -> dict[str, list[dict[str, float]]]:
+def perturbed(sc: Scenario, factor: float) -> Scenario:
+    """``sc`` with ``robots.max_speed`` scaled by ``factor`` (:data:`PATH_PERTURBATIONS`)."""
+    return sc.model_copy(update={"robots": sc.robots.model_copy(update={"max_speed": sc.robots.max_speed * factor})})
+
+
+def lockstep_record(sc: Scenario, out: Path, rt_rmse: float) -> dict[str, Any]:
+    """The lockstep run of ``sc`` into ``out`` and the perturbed ones beside it (``out``-p<factor>),
+    and real time's relative RMSE ``rt_rmse`` over the plain one and over the perturbed runs'
+    mean (the plain run included)."""
+    base = _lockstep_rmse(sc, out)
+    runs = [_lockstep_rmse(perturbed(sc, f), out.with_name(f"{out.name}-p{f}")) for f in PATH_PERTURBATIONS]
+    mean = statistics.mean([base, *runs])
+    return {"lockstep_rel_rmse_m": base, "lockstep_perturbed_m": runs, "x_lockstep": rt_rmse / base,
+            "x_lockstep_perturbed": rt_rmse / mean}
+
+
+def _lockstep_name(name: str, sets: list[str], seed: int) -> str:
+    """The lockstep folder of a case: the topology (``network.*``) plays no part in lockstep."""
+    kept = [s for s in sets if not s.startswith("network.")]
+    return f"{name}{'-' + '-'.join(kept) if kept else ''}-s{seed}".replace("=", "_")
+
+
+def run(out: Path, seeds: list[int], scenarios: list[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     """Every case (or those of the named ``scenarios``) for every seed."""
-    res: dict[str, list[dict[str, float]]] = {}
+    res: dict[str, list[dict[str, Any]]] = {}
     t0 = time.monotonic()
     for label, name, sets in CASES:
         if scenarios is not None and name not in scenarios:
@@ -100,7 +132,7 @@ def run(out: Path, seeds: list[int], scenarios: list[str] | None = None) -> dict
             sc = load_scenario(folder / "scenario.yaml")
             summary["dt"] = sc.dt
             rec = record(folder, summary, busy)
-            rec["lockstep_rel_rmse_m"] = _lockstep_rmse(sc, out / "lockstep" / folder.name)
+            rec |= lockstep_record(sc, out / "lockstep" / _lockstep_name(name, sets, seed), rec["rel_rmse_m"])
             res.setdefault(label, []).append(rec)
             print(f"  {label:<24} seed {seed} done at {time.monotonic() - t0:7.1f} s", flush=True)
     return res
@@ -110,15 +142,26 @@ COLUMNS = [("cycle p50 / p99 ms", lambda r: f"{r['cycle_p50_ms']:.1f} / {r['cycl
            ("overruns %", lambda r: f"{r['overruns_pct']:.1f}"), ("skipped %", lambda r: f"{r['skipped_pct']:.1f}"),
            ("coverage", lambda r: f"{r['coverage']:.3f}"),
            ("rel. RMSE m (lockstep)", lambda r: f"{r['rel_rmse_m']:.2f} ({r['lockstep_rel_rmse_m']:.2f})"),
+           ("x lockstep", lambda r: f"{r['x_lockstep']:.3f}"),
+           ("lockstep, paths 1 mm apart", lambda r: "{:.2f}-{:.2f}".format(*_span(r))),
+           ("x their mean", lambda r: f"{r['x_lockstep_perturbed']:.3f}"),
            ("agent CPU ms/tick", lambda r: f"{r['agent_cpu_ms_per_tick']:.2f}"),
            ("of which refits", lambda r: f"{r['agent_refit_ms_per_tick']:.2f}"),
            ("agent RSS MB (max)", lambda r: f"{r['agent_rss_mb_max']:.0f}"),
            ("start-up s", lambda r: f"{r['startup_s']:.1f}"), ("msgs/s", lambda r: f"{r['msgs_per_s']:.0f}"),
            ("machine busy %", lambda r: f"{r['machine_busy_pct']:.0f}")]
+
+
+def _span(r: dict[str, Any]) -> tuple[float, float]:
+    """The lowest and highest lockstep relative RMSE, plain and perturbed."""
+    v = [r["lockstep_rel_rmse_m"], *r["lockstep_perturbed_m"]]
+    return min(v), max(v)
+
+
 PARTS = ["receive", "gossip_in", "sense", "finish", "publish"]
 
 
-def report(res: dict[str, list[dict[str, float]]], out: Path, header: str) -> None:
+def report(res: dict[str, list[dict[str, Any]]], out: Path, header: str) -> None:
     rows = []
     for label, recs in res.items():
         for r in recs:
@@ -129,11 +172,18 @@ def report(res: dict[str, list[dict[str, float]]], out: Path, header: str) -> No
     text += ("\n\nThe agents' main thread, CPU ms per estimated tick by part (mean over agents; "
              "`receive` is pulling and validating messages, `finish` is Eq. 11 and the estimate):\n\n"
              + rep.table(["robots", *PARTS], prow))
+    arow = [[label, f"{sum(r['x_lockstep'] <= RT_TARGET for r in recs)}/{len(recs)}",
+             f"{statistics.mean(r['x_lockstep'] for r in recs):.3f}",
+             f"{sum(r['x_lockstep_perturbed'] <= RT_TARGET for r in recs)}/{len(recs)}",
+             f"{statistics.mean(r['x_lockstep_perturbed'] for r in recs):.3f}"] for label, recs in res.items()]
+    text += (f"\n\nReal time's relative RMSE over lockstep's (seeds within {RT_TARGET}x, mean ratio), over the "
+             "plain lockstep run and over the mean of it and the runs with paths about 1 mm apart:\n\n"
+             + rep.table(["robots", "<= plain", "mean x plain", "<= perturbed mean", "mean x perturbed"], arow))
     rep.write(out, "load", text, res)
     plot(res, out)
 
 
-def plot(res: dict[str, list[dict[str, float]]], out: Path) -> None:
+def plot(res: dict[str, list[dict[str, Any]]], out: Path) -> None:
     plt = rep._plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     labels = list(res)

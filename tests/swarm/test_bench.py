@@ -90,3 +90,30 @@ def test_bench_calibration_draws_the_truths_and_reports_both_oracles(tmp_path: P
     assert (folder / "coverage_vs_noise.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     run = load_scenario(folder / "runs" / "paper_noise_8db-t40-ours-s1-drawn" / "scenario.yaml")
     assert run.access_points[0].position != (0.0, 0.0)  # drawn, not the sweep's mid-arena AP
+
+
+def _paths(run: Path) -> dict[tuple[str, str], tuple[float, float]]:
+    rows = (line.split(",") for line in (run / "truth.csv").read_text().splitlines()[1:])
+    return {(t, r): (float(x), float(y)) for t, r, x, y, _ in rows}
+
+
+def test_lockstep_beside_real_time_includes_runs_with_paths_a_millimetre_apart(tmp_path: Path) -> None:
+    from swarm.experiments.bench_load import PATH_PERTURBATIONS, lockstep_record, perturbed
+
+    sc = load_scenario(SCENARIOS / "paper_3robots.yaml", ["ticks=60", "seed=2"])
+    moved = perturbed(sc, 1.001)
+    assert moved.robots.max_speed == pytest.approx(0.2002)
+    assert moved.model_copy(update={"robots": sc.robots}) == sc  # nothing else changed
+    out = tmp_path / "lockstep" / "paper-s2"
+    rec = lockstep_record(sc, out, rt_rmse=1.0)
+    assert len(rec["lockstep_perturbed_m"]) == len(PATH_PERTURBATIONS)
+    assert rec["x_lockstep"] == pytest.approx(1.0 / rec["lockstep_rel_rmse_m"])
+    mean = (rec["lockstep_rel_rmse_m"] + sum(rec["lockstep_perturbed_m"])) / (1 + len(PATH_PERTURBATIONS))
+    assert rec["x_lockstep_perturbed"] == pytest.approx(1.0 / mean)
+    # the same random draws, paths apart by under a millimetre (real time moves them by 1-13 mm)
+    base, far = _paths(out), _paths(out.with_name("paper-s2-p1.001"))
+    gap = max(abs(a - b) for k in base for a, b in zip(base[k], far[k], strict=True))
+    assert base.keys() == far.keys() and 0.0 < gap < 1e-3
+    stamp = (out / "summary.json").stat().st_mtime_ns
+    assert lockstep_record(sc, out, rt_rmse=2.0)["lockstep_perturbed_m"] == rec["lockstep_perturbed_m"]
+    assert (out / "summary.json").stat().st_mtime_ns == stamp  # reused, not run again
