@@ -8,7 +8,7 @@ agent alive), messages per second; and, from ``psutil``, how busy the machine's 
 At 10 and 25 robots both topologies run, which is what the topology threshold rests on. Each row also
 gives the relative RMSE of the same scenario and seed run in lockstep (in-process), so the cost of
 real time in accuracy shows beside its latency, and beside it the range of lockstep runs whose
-paths differ by about a millimetre (:data:`PATH_PERTURBATIONS`): real time's command timing moves
+paths differ by a few millimetres (:data:`PATH_PERTURBATIONS`): real time's command timing moves
 the paths by 1-13 mm, and on some seeds lockstep's own answer moves more than 10 % with that.
 """
 
@@ -38,7 +38,7 @@ CASES: list[tuple[str, str, list[str]]] = [
 
 
 # Lockstep runs beside the plain one: ``robots.max_speed`` scaled by these factors, every random
-# draw unchanged. Over a 300-tick path that moves each robot by about a millimetre, less than real
+# draw unchanged. Over a 300-tick path that moves each robot by 1-4 mm, no more than real
 # time's command timing does (1-13 mm, RESULTS 0, session 31), so the range says how far lockstep's
 # own answer moves with paths that close (paper seed 2: 1.39-1.70 m about a plain 1.40 m).
 PATH_PERTURBATIONS = (0.999, 0.9995, 1.0005, 1.001)
@@ -143,7 +143,7 @@ COLUMNS = [("cycle p50 / p99 ms", lambda r: f"{r['cycle_p50_ms']:.1f} / {r['cycl
            ("coverage", lambda r: f"{r['coverage']:.3f}"),
            ("rel. RMSE m (lockstep)", lambda r: f"{r['rel_rmse_m']:.2f} ({r['lockstep_rel_rmse_m']:.2f})"),
            ("x lockstep", lambda r: f"{r['x_lockstep']:.3f}"),
-           ("lockstep, paths 1 mm apart", lambda r: "{:.2f}-{:.2f}".format(*_span(r))),
+           ("lockstep, paths mm apart", lambda r: "{:.2f}-{:.2f}".format(*_span(r))),
            ("x their mean", lambda r: f"{r['x_lockstep_perturbed']:.3f}"),
            ("agent CPU ms/tick", lambda r: f"{r['agent_cpu_ms_per_tick']:.2f}"),
            ("of which refits", lambda r: f"{r['agent_refit_ms_per_tick']:.2f}"),
@@ -177,7 +177,7 @@ def report(res: dict[str, list[dict[str, Any]]], out: Path, header: str) -> None
              f"{sum(r['x_lockstep_perturbed'] <= RT_TARGET for r in recs)}/{len(recs)}",
              f"{statistics.mean(r['x_lockstep_perturbed'] for r in recs):.3f}"] for label, recs in res.items()]
     text += (f"\n\nReal time's relative RMSE over lockstep's (seeds within {RT_TARGET}x, mean ratio), over the "
-             "plain lockstep run and over the mean of it and the runs with paths about 1 mm apart:\n\n"
+             "plain lockstep run and over the mean of it and the runs with paths a few mm apart:\n\n"
              + rep.table(["robots", "<= plain", "mean x plain", "<= perturbed mean", "mean x perturbed"], arow))
     rep.write(out, "load", text, res)
     plot(res, out)
