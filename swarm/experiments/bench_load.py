@@ -43,6 +43,8 @@ CASES: list[tuple[str, str, list[str]]] = [
 # own answer moves with paths that close (paper seed 2: 1.39-1.70 m about a plain 1.40 m).
 PATH_PERTURBATIONS = (0.999, 0.9995, 1.0005, 1.001)
 RT_TARGET = 1.1  # issue #22: real time within 1.1x lockstep's relative RMSE
+# ... at 3 and 10 robots (the issue's sizes); a 50-robot lockstep run is long and runs once
+PERTURB_MAX_ROBOTS = 10
 
 
 def _busy(before: Any, after: Any) -> float:
@@ -103,9 +105,10 @@ def perturbed(sc: Scenario, factor: float) -> Scenario:
 def lockstep_record(sc: Scenario, out: Path, rt_rmse: float) -> dict[str, Any]:
     """The lockstep run of ``sc`` into ``out`` and the perturbed ones beside it (``out``-p<factor>),
     and real time's relative RMSE ``rt_rmse`` over the plain one and over the perturbed runs'
-    mean (the plain run included)."""
+    mean (the plain run included). Above PERTURB_MAX_ROBOTS robots only the plain run."""
     base = _lockstep_rmse(sc, out)
-    runs = [_lockstep_rmse(perturbed(sc, f), out.with_name(f"{out.name}-p{f}")) for f in PATH_PERTURBATIONS]
+    factors = PATH_PERTURBATIONS if sc.robots.count <= PERTURB_MAX_ROBOTS else ()
+    runs = [_lockstep_rmse(perturbed(sc, f), out.with_name(f"{out.name}-p{f}")) for f in factors]
     mean = statistics.mean([base, *runs])
     return {"lockstep_rel_rmse_m": base, "lockstep_perturbed_m": runs, "x_lockstep": rt_rmse / base,
             "x_lockstep_perturbed": rt_rmse / mean}
