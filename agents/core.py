@@ -730,6 +730,17 @@ class AgentCore:
         self._eq11_memo = (fixes, head, memo)
         return out, changed
 
+    def judge_turn(self, tick: int) -> bool:
+        """Real time: whether this robot takes its turn at the AP-claim check at ``tick`` (and
+        takes it): once a window of ``_judge_every`` ticks, the windows staggered by robot index
+        as gossip is. On the same tick, 50 agents spent their map-posterior budgets together and
+        held every cycle back (cycle p90 55-80 ms on ticks 30, 40, ..., 70; 1-10 ms between)."""
+        every = self._judge_every
+        if (tick + self.index) // every <= (self._judge_tick + self.index) // every:
+            return False
+        self._judge_tick = tick
+        return True
+
     def _judge_ap_claims(self, gossip: dict[str, Gossip], tick: int) -> None:
         """Each robot's AP claims against its own map summary, once per new map (robust fusion):
         by the misfit of its cells about the law from the claim (confident claims only) and by the
@@ -737,14 +748,13 @@ class AgentCore:
         median robot's. A peer failing either at most of the APs judged fails the check (real
         radio breaks the law near one AP or another for everybody; a liar's claims fail at every
         AP it shifts)."""
-        if not self.lockstep and tick - self._judge_tick < self._judge_every:
+        if not self.lockstep and not self.judge_turn(tick):
             return  # judged a moment ago: what is new waits for the next turn
         if self.incremental:  # the key below moves only with a new map summary or peer
             version = (self._map_version, len(gossip), self.own_map_tick)
             if version == self._judge_version:
                 return
             self._judge_version = version
-        self._judge_tick = tick
         maps = {rid: pm for rid in gossip if (pm := self._peer_map(rid, tick)) is not None}
         key = tuple(sorted((rid, t) for rid, (t, _) in maps.items()))
         if not maps or key == self._judged or self.own_map is None:

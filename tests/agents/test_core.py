@@ -213,6 +213,16 @@ def test_realtime_core_learns_from_skipped_ticks_and_gossips_every_kth() -> None
     assert one_host.estimator.first_fit_spread == shared.first_fit_spread
 
 
+def test_real_time_robots_take_turns_at_the_ap_claim_check() -> None:
+    """Once a second each, in windows staggered by robot index (not all 50 on the same tick), and
+    once per window for a robot that skips ticks."""
+    sc = _scenario("clock=realtime", "robots.count=50", "dt=0.1")
+    r0, r3, late = (AgentCore(r, sc, clock=fake_clock()) for r in ("r0", "r3", "r3"))
+    assert [t for t in range(30) if r0.judge_turn(t)] == [0, 10, 20]
+    assert [t for t in range(30) if r3.judge_turn(t)] == [0, 7, 17, 27]
+    assert [t for t in range(1, 30, 2) if late.judge_turn(t)] == [1, 7, 17, 27]
+
+
 @pytest.mark.parametrize(("robots", "every"), [(3, 50), (11, 50), (12, 100), (50, 250)])
 def test_map_summaries_taken_in_at_most_two_a_second(robots: int, every: int) -> None:
     """Each robot publishes one map summary a period; above 11 robots the period grows so an
