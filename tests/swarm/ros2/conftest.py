@@ -12,7 +12,7 @@ import zenoh
 
 from swarm.keys import KeySpace
 from swarm.transport import free_tcp_locator
-from tests.procs import start, stop_all, wait_listening
+from tests.procs import start, stop_all, wait_listening, wait_until
 from tests.swarm.conftest import PAPER
 
 TICKS = 40
@@ -32,6 +32,13 @@ def router(tmp_path: Path) -> Iterator[str]:
         yield entry
     finally:
         stop_all([proc])
+
+
+def until_matched(session: zenoh.Session, key: str, timeout: float = 60.0) -> None:
+    """Until a subscriber's declaration of ``key`` has reached ``session`` (a publisher there matches)."""
+    pub = session.declare_publisher(key)
+    wait_until(lambda: pub.matching_status.matching, f"a subscriber of {key}", timeout)
+    pub.undeclare()
 
 
 def client(entry: str) -> list[str]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 
 import pytest
@@ -15,6 +14,8 @@ from swarm.ros2.node import Ros2Node
 from swarm.scenario import Scenario, load_scenario
 from swarm.transport import free_tcp_locator
 from tests.conftest import SCENARIOS
+from tests.procs import wait_until
+from tests.swarm.ros2.conftest import until_matched
 
 pytestmark = pytest.mark.serial  # real zenoh sessions on loopback ports: not beside other tests
 
@@ -40,25 +41,13 @@ def sc() -> Scenario:
     return load_scenario(SCENARIOS / "three_aps.yaml")
 
 
-def _until(cond, what: str) -> None:
-    t0 = time.monotonic()
-    while not cond():
-        assert time.monotonic() - t0 < WAIT_S, what
-        time.sleep(0.01)
-
-
-def _matched(pub_session: zenoh.Session, key: str) -> None:
-    """Until the subscriber's declaration reached the publishing session."""
-    pub = pub_session.declare_publisher(key)
-    _until(lambda: pub.matching_status.matching, f"{key}: expected a matching subscriber")
-    pub.undeclare()
 
 
 def test_rssi_heard_since_the_last_odometry_joins_its_tick(pair, sc: Scenario) -> None:
     a, b = pair
     feed = SenseFeed(a, sc, "r0", "/r0/odom", "/r0/rssi")
-    _matched(b, wire.topic_key(0, "/r0/odom", wire.ODOMETRY))
-    _matched(b, wire.topic_key(0, f"/r0/rssi/{sc.access_points[-1].id}", wire.FLOAT32))
+    until_matched(b, wire.topic_key(0, "/r0/odom", wire.ODOMETRY), WAIT_S)
+    until_matched(b, wire.topic_key(0, f"/r0/rssi/{sc.access_points[-1].id}", wire.FLOAT32), WAIT_S)
     node = Ros2Node(b, 0, "", "driver")
     aps = [ap.id for ap in sc.access_points]
     t0 = 1_700_000_000 * wire.NS_PER_S  # a robot's wall clock: ticks count from its first stamp
@@ -69,7 +58,7 @@ def test_rssi_heard_since_the_last_odometry_joins_its_tick(pair, sc: Scenario) -
             node.publish(f"/r0/rssi/{aps[1]}", wire.FLOAT32, wire.float32(-60.0))
         stamp = t0 + wire.stamp_ns_of(k * 2 * sc.dt)  # every other tick
         node.publish("/r0/odom", wire.ODOMETRY, wire.odometry(stamp, "r0", 0.5 * k, 0.0, 0.25))
-    _until(lambda: feed.pending == 3, "three senses")
+    wait_until(lambda: feed.pending == 3, "three senses", WAIT_S)
     got = feed.take(None)
     assert [s.tick for s in got] == [0, 2, 4]
     assert [s.rssi for s in got] == [{aps[0]: -51.0, aps[1]: -60.0}, {aps[0]: -52.0}, {aps[0]: -53.0, aps[1]: -60.0}]
@@ -83,7 +72,7 @@ def test_bad_samples_are_dropped_and_counted(pair, sc: Scenario) -> None:
     a, b = pair
     feed = SenseFeed(a, sc, "r0", "/r0/odom", "/r0/rssi")
     key = wire.topic_key(0, "/r0/odom", wire.ODOMETRY)
-    _matched(b, key)
+    until_matched(b, key, WAIT_S)
     node = Ros2Node(b, 0, "", "driver")
     good = wire.odometry(5 * wire.NS_PER_S, "r0", 0.0, 0.0, 0.0)
     node.publish("/r0/odom", wire.ODOMETRY, good)
@@ -92,7 +81,7 @@ def test_bad_samples_are_dropped_and_counted(pair, sc: Scenario) -> None:
     node.publish("/r0/odom", wire.ODOMETRY, good)  # the same stamp again: not a new tick
     nan = wire.odometry(6 * wire.NS_PER_S, "r0", float("nan"), 0.0, 0.0)
     node.publish("/r0/odom", wire.ODOMETRY, nan)
-    _until(lambda: feed.received >= 5, "five samples")
+    wait_until(lambda: feed.received >= 5, "five samples", WAIT_S)
     assert feed.pending == 1
     assert feed.rejected == {wire.ODOMETRY: 2, "late": 1, "sense": 1}
     feed.close()

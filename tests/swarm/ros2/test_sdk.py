@@ -19,7 +19,7 @@ from swarm.ros2 import wire
 from swarm.scenario import load_scenario
 from swarm.transport import Endpoints, make_config
 from tests.procs import start, stop_all, wait_until
-from tests.swarm.ros2.conftest import NS2, PAPER, SETS, TICKS, client, read_rows, wait_alive
+from tests.swarm.ros2.conftest import NS2, PAPER, SETS, TICKS, client, read_rows, until_matched, wait_alive
 
 sdk = pytest.importorskip("zenoh_ros2_sdk")
 # zenoh-ros2-sdk 0.1.8 maps reliable QoS to blocking congestion control through ``zenoh.qos``, which
@@ -62,12 +62,6 @@ class Heard:
         return cb
 
 
-def _until_matched(session: zenoh.Session, key: str) -> None:
-    pub = session.declare_publisher(key)
-    wait_until(lambda: pub.matching_status.matching, f"a subscriber of {key}")
-    pub.undeclare()
-
-
 def test_the_sdk_feeds_the_agents_and_hears_their_estimates(router: str, tmp_path: Path) -> None:
     msgdir = tmp_path / "msgs"
     _write_definitions(msgdir)
@@ -88,7 +82,7 @@ def test_the_sdk_feeds_the_agents_and_hears_their_estimates(router: str, tmp_pat
     pubs: dict[tuple[str, str], Any] = {}
     try:
         for t in topics:  # the SDK's subscriptions reached the router
-            _until_matched(plain, wire.topic_key(0, t, wire.POSE_COV))
+            until_matched(plain, wire.topic_key(0, t, wire.POSE_COV))
         wait_alive(plain, robots)
         reg = sdk.get_registry()
         T = {n: reg.get_message_class(n) for n in ("std_msgs/msg/Header", "builtin_interfaces/msg/Time",
