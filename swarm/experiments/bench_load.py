@@ -114,10 +114,14 @@ def lockstep_record(sc: Scenario, out: Path, rt_rmse: float) -> dict[str, Any]:
             "x_lockstep_perturbed": rt_rmse / mean}
 
 
+def _case_name(name: str, sets: list[str], seed: int) -> str:
+    """A trial's folder name: the scenario, its overrides and the seed."""
+    return f"{name}{'-' + '-'.join(sets) if sets else ''}-s{seed}".replace("=", "_")
+
+
 def _lockstep_name(name: str, sets: list[str], seed: int) -> str:
     """The lockstep folder of a case: the topology (``network.*``) plays no part in lockstep."""
-    kept = [s for s in sets if not s.startswith("network.")]
-    return f"{name}{'-' + '-'.join(kept) if kept else ''}-s{seed}".replace("=", "_")
+    return _case_name(name, [s for s in sets if not s.startswith("network.")], seed)
 
 
 def run(out: Path, seeds: list[int], scenarios: list[str] | None = None) -> dict[str, list[dict[str, Any]]]:
@@ -128,7 +132,7 @@ def run(out: Path, seeds: list[int], scenarios: list[str] | None = None) -> dict
         if scenarios is not None and name not in scenarios:
             continue
         for seed in seeds:
-            folder = out / "runs" / f"{name}{'-' + '-'.join(sets) if sets else ''}-s{seed}".replace("=", "_")
+            folder = out / "runs" / _case_name(name, sets, seed)
             before = psutil.cpu_times()
             summary = run_trial(SCENARIOS / f"{name}.yaml", folder, ["clock=realtime", f"seed={seed}", *sets])
             busy = _busy(before, psutil.cpu_times())
