@@ -10,10 +10,16 @@ from dataclasses import dataclass, field
 
 # A refit's worker CPU spread over at least this many milliseconds per sample (split in the two
 # accounts below: a 100 ms hyperparameter refit then at most every 50 samples, not every 10), so
-# N agents fit on a small machine; ``swarm run``
-# lowers it to each agent's share when many agents share the machine (1.0 ms cost 3 robots at
-# 30 Hz 1.39x lockstep's RMSE with both residual models, RESULTS 15).
+# an agent whose machine's share is not known (``swarm agent`` on a robot) stays small; ``swarm
+# run`` gives each agent its share of the machine instead (1.0 ms cost 3 robots at 30 Hz 1.39x
+# lockstep's RMSE with both residual models, RESULTS 15).
 REALTIME_REFIT_MS_PER_SAMPLE = 4.0
+# ... and that share, at most this: the most a real-time schedule asks for (a job per
+# ``posterior_every`` samples, hyperparameters at REALTIME_HYPER_GROWTH) is a few ms a sample on
+# average but a 60-180 ms first fit at sample 10. Capped at REALTIME_REFIT_MS_PER_SAMPLE, 3 robots
+# at 30 Hz (a 13 ms share) waited until sample 55-89 for their second hyperparameter refit, later
+# when the machine was slow, and spread 0.33-0.81 m where lockstep gives 0.70 (RESULTS 0, session 33).
+MACHINE_REFIT_MS_MAX = 16.0
 # Peers' gossips an agent takes in per second, at most: each agent gossips every k-th tick
 # (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most
 # k * max_speed * dt.
@@ -72,14 +78,14 @@ class Budgets:
 
     @classmethod
     def for_machine(cls, robots: int, rate_hz: float, cores: int) -> Budgets:
-        """On 2 cores: refits 4 ms a sample at 3 robots and 30 Hz, 2.1 ms at 10, 0.3 ms at 50 and
+        """On 2 cores: refits 13 ms a sample at 3 robots and 30 Hz, 2.2 ms at 10, 0.3 ms at 50 and
         10 Hz; gossip 100 a second up to 25 robots, 50 at 50; first refits spread over 4, 15 and
         40 samples."""
         cycles = robots * rate_hz * CYCLE_MS_ESTIMATE  # ms of CPU a second
         floor = REFIT_MIN_SHARE * cores * 1e3
         refit_left = max(REFIT_BUSY_TARGET * cores * 1e3 - cycles, floor)
         idle = max(cores * 1e3 - cycles, floor)  # a burst may fill the cores for a moment
-        return cls(refit_ms_per_sample=min(REALTIME_REFIT_MS_PER_SAMPLE, refit_left / robots / rate_hz),
+        return cls(refit_ms_per_sample=min(MACHINE_REFIT_MS_MAX, refit_left / robots / rate_hz),
                    gossip_per_s=min(GOSSIP_BUDGET_PER_S, GOSSIP_BUDGET_PER_CORE_S * cores / robots),
                    first_fit_spread=max(1, math.ceil(robots * FIRST_FIT_MS_ESTIMATE * rate_hz / idle)))
 

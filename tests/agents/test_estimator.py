@@ -287,6 +287,21 @@ def test_real_time_refits_never_borrow_against_samples_to_come(budget: float) ->
     assert len(rt) > (5 if budget == estimator.REALTIME_REFIT_MS_PER_SAMPLE else 0)
 
 
+@pytest.mark.usefixtures("modelled_cpu")
+def test_three_robots_share_of_two_cores_pays_for_the_refits_the_growth_rule_asks_for() -> None:
+    """At 3 robots and 30 Hz on two cores an agent's share of the machine (13 ms a sample) starts
+    each hyperparameter refit within ``posterior_every`` samples of where REALTIME_HYPER_GROWTH
+    wants it; the per-agent budget (4 ms) paid for the second one only 34 samples late."""
+    cfg = EstimatorConfig()
+    share = Budgets.for_machine(3, 30.0, 2).refit_ms_per_sample
+    for budget, on_time in ((share, True), (estimator.REALTIME_REFIT_MS_PER_SAMPLE, False)):
+        rt, _ = _kinds(False, budget)
+        hyper = [n for n, h in rt if h]
+        wanted = [max(math.ceil(estimator.REALTIME_HYPER_GROWTH * a), a + cfg.retrain_every) for a in hyper]
+        late = [b - w for w, b in zip(wanted, hyper[1:], strict=False)]
+        assert len(late) >= 2 and (max(late) <= cfg.posterior_every) == on_time
+
+
 def test_real_time_first_refits_of_a_swarm_are_spread_over_the_burst_window() -> None:
     """50 agents that start together on two cores first refit over consecutive samples, about as
     many at each, at most as fast as the cores' idle part pays for them; 3 robots barely wait."""

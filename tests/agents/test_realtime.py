@@ -7,6 +7,7 @@ from agents.realtime import (
     FIRST_FIT_MS_ESTIMATE,
     GOSSIP_BUDGET_PER_CORE_S,
     GOSSIP_BUDGET_PER_S,
+    MACHINE_REFIT_MS_MAX,
     REALTIME_REFIT_MS_PER_SAMPLE,
     REFIT_BUSY_TARGET,
     REFIT_MIN_SHARE,
@@ -15,12 +16,14 @@ from agents.realtime import (
 
 
 def test_an_agent_alone_takes_the_per_agent_budgets_and_does_not_spread_its_first_refit() -> None:
+    """Without a machine's share (``swarm agent``) the small per-agent budget; alone on a known
+    machine, the share's cap."""
     assert Budgets() == Budgets(REALTIME_REFIT_MS_PER_SAMPLE, GOSSIP_BUDGET_PER_S, 1)
-    assert Budgets.for_machine(1, 10.0, 2) == Budgets()
+    assert Budgets.for_machine(1, 10.0, 2) == Budgets(MACHINE_REFIT_MS_MAX, GOSSIP_BUDGET_PER_S, 1)
 
 
 @pytest.mark.parametrize(("robots", "rate_hz", "refit", "gossip", "spread"),
-                         [(3, 30.0, 4.0, 100.0, 4), (10, 30.0, 2.17, 100.0, 15), (50, 10.0, 0.3, 50.0, 40)])
+                         [(3, 30.0, 13.06, 100.0, 4), (10, 30.0, 2.17, 100.0, 15), (50, 10.0, 0.3, 50.0, 40)])
 def test_agents_sharing_two_cores_share_them(robots: int, rate_hz: float, refit: float, gossip: float,
                                              spread: int) -> None:
     """The README's numbers: each agent's refit CPU, gossips a second and first-refit spread."""
@@ -39,7 +42,7 @@ def test_the_shares_fit_the_machine(robots: int) -> None:
     cycles = robots * rate * CYCLE_MS_ESTIMATE  # ms of CPU a second
     floor = REFIT_MIN_SHARE * cores * 1e3
     assert robots * rate * b.refit_ms_per_sample == pytest.approx(
-        min(max(REFIT_BUSY_TARGET * cores * 1e3 - cycles, floor), robots * rate * REALTIME_REFIT_MS_PER_SAMPLE))
+        min(max(REFIT_BUSY_TARGET * cores * 1e3 - cycles, floor), robots * rate * MACHINE_REFIT_MS_MAX))
     assert robots * b.gossip_per_s <= GOSSIP_BUDGET_PER_CORE_S * cores and b.gossip_per_s <= GOSSIP_BUDGET_PER_S
     idle = max(cores * 1e3 - cycles, floor)
     burst = robots * FIRST_FIT_MS_ESTIMATE / (b.first_fit_spread / rate)  # ms of CPU a second
