@@ -18,7 +18,7 @@ REALTIME_REFIT_MS_PER_SAMPLE = 4.0
 # ``posterior_every`` samples, hyperparameters at REALTIME_HYPER_GROWTH) is a few ms a sample on
 # average but a 60-180 ms first fit at sample 10. Capped at REALTIME_REFIT_MS_PER_SAMPLE, 3 robots
 # at 30 Hz (a 13 ms share) waited until sample 55-89 for their second hyperparameter refit, later
-# when the machine was slow, and spread 0.33-0.81 m where lockstep gives 0.70 (RESULTS 0, session 33).
+# when the machine was slow, and spread 0.33-0.81 m where lockstep gives 0.70 (RESULTS 0, sessions 32-33).
 MACHINE_REFIT_MS_MAX = 16.0
 # Peers' gossips an agent takes in per second, at most: each agent gossips every k-th tick
 # (staggered by robot). Gossip traffic grows as N^2; a pose k ticks old is off by at most
