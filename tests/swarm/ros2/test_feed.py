@@ -41,8 +41,6 @@ def sc() -> Scenario:
     return load_scenario(SCENARIOS / "three_aps.yaml")
 
 
-
-
 def test_rssi_heard_since_the_last_odometry_joins_its_tick(pair, sc: Scenario) -> None:
     a, b = pair
     feed = SenseFeed(a, sc, "r0", "/r0/odom", "/r0/rssi")
